@@ -1,0 +1,167 @@
+"""Pieces shared by the hetpg suite's domains: model files, the USBL sensor, the navigate task.
+
+Each domain module (``point.py``, ``usv.py``, ``auv.py``) reads top-down like dm_control's suite:
+constants, ``get_model_and_assets()``, the tagged ``navigate`` factory, the ``Physics`` subclass,
+the ``Task`` subclass. What they share lives here: the asset dictionary of ``models/common``, one
+``make_environment`` helper instead of three copies of the factory body, the per-episode reseeding
+of the USBL noise stream, and the :class:`Navigate` task of the paper (Sec. 3.1).
+"""
+
+import collections
+import pathlib
+
+import numpy as np
+from dm_control import mujoco
+from dm_control.rl import control
+from dm_control.suite import base
+from dm_env import specs
+
+from envs import _plugins
+
+# models/ is installed as envs/models (pyproject.toml); in a source checkout it sits beside envs/.
+_INSTALLED_MODELS = pathlib.Path(__file__).resolve().parent / "models"
+_SOURCE_MODELS = pathlib.Path(__file__).resolve().parent.parent / "models"
+MODELS_DIR = _INSTALLED_MODELS if (_INSTALLED_MODELS / "point.xml").exists() else _SOURCE_MODELS
+
+# Sec. 3.1: R(x) = xbar^T Q xbar, Q = -0.1 I on the position error.
+REWARD_WEIGHT = -0.1
+
+USBL_SENSOR = "usbl"
+# Largest seed of the plugin's counter-based stream: seeds are exact integers in a double.
+USBL_SEED_LIMIT = 2**53
+
+
+def read_model(filename):
+    """Returns the text of ``models/<filename>``."""
+    return (MODELS_DIR / filename).read_text()
+
+
+def _read_assets():
+    return {
+        f"./common/{path.name}": path.read_bytes()
+        for path in sorted((MODELS_DIR / "common").iterdir())
+        if path.is_file()
+    }
+
+
+ASSETS = _read_assets()
+
+
+def make_environment(physics, task, time_limit, control_timestep, environment_kwargs):
+    """One ``control.Environment`` for a domain's factory; `environment_kwargs` override."""
+    _plugins.load()
+    kwargs = dict(time_limit=time_limit, control_timestep=control_timestep)
+    kwargs.update(environment_kwargs or {})
+    return control.Environment(physics, task, **kwargs)
+
+
+def usbl_state_address(physics):
+    """Index of the USBL instance's [seed, counter] pair in ``physics.data.plugin_state``."""
+    model = physics.model
+    sensor_id = physics.model.name2id(USBL_SENSOR, "sensor")
+    instance = model.sensor_plugin[sensor_id]
+    return int(model.plugin_stateadr[instance])
+
+
+def reseed_usbl(physics, seed):
+    """Restarts the USBL noise stream at `seed` (an integer in [0, 2**53)).
+
+    The one supported way to reseed: the plugin keeps [seed, counter] in ``plugin_state`` and
+    draws its noise from a hash of both, so writing a new seed and a zero counter after
+    ``mj_resetData`` starts a fresh, reproducible stream.
+    """
+    seed = int(seed)
+    if not 0 <= seed < USBL_SEED_LIMIT:
+        raise ValueError(f"seed: expected an integer in [0, 2**53), got {seed}")
+    address = usbl_state_address(physics)
+    physics.data.plugin_state[address] = seed
+    physics.data.plugin_state[address + 1] = 0
+
+
+def check_action(action, spec):
+    """Raises ValueError for non-finite or mis-shaped actions; clips the rest to `spec`.
+
+    Out-of-range actions are clipped to the spec's bounds (MuJoCo would clamp ``ctrl`` to the
+    actuators' ctrlrange anyway); NaN or infinity is a caller's bug and is refused.
+    """
+    action = np.asarray(action, dtype=np.float64)
+    if action.shape != spec.shape:
+        raise ValueError(f"action: expected shape {spec.shape}, got {action.shape}")
+    if not np.all(np.isfinite(action)):
+        raise ValueError(f"action: expected finite values, got {action}")
+    return np.clip(action, spec.minimum, spec.maximum)
+
+
+class Physics(mujoco.Physics):
+    """Getters shared by every marine robot; domains add their own state getters."""
+
+    def usbl(self):
+        """The USBL measurement: noisy transponder position relative to the beacon (3,)."""
+        return self.named.data.sensordata[USBL_SENSOR].copy()
+
+    def transponder_position(self):
+        """True transponder position relative to the beacon, in the world frame (3,)."""
+        return (self.named.data.site_xpos["transponder"] - self.named.data.site_xpos["beacon"]).copy()
+
+    def goal_position(self):
+        """Position of the goal site in the world frame (3,)."""
+        return self.named.data.site_xpos["goal"].copy()
+
+
+class Navigate(base.Task):
+    """Drive the robot to the goal (paper Sec. 3.3-3.5), rewarded by -0.1 ||p - p_goal||^2.
+
+    Subclasses set ``START`` (the paper's fixed start state), ``STATE_BOX`` (low and high corners
+    of the box that ``start="uniform"`` draws from, in the domain's true-state coordinates) and
+    implement ``set_state``, ``position`` (the rewarded coordinates of the true state) and
+    ``get_observation``.
+    """
+
+    START = None
+    STATE_BOX = None
+    GOAL = None
+
+    def __init__(self, start="fixed", random=None):
+        """`start`: "fixed" (the paper's start) or "uniform" (Alg. 2's data collection)."""
+        if start not in ("fixed", "uniform"):
+            raise ValueError(f"start: expected 'fixed' or 'uniform', got {start!r}")
+        self._start = start
+        super().__init__(random=random)
+
+    @property
+    def start(self):
+        return self._start
+
+    def initialize_episode(self, physics):
+        if self._start == "fixed":
+            state = np.array(self.START, dtype=np.float64)
+        else:
+            low, high = (np.asarray(b, dtype=np.float64) for b in self.STATE_BOX)
+            state = self.random.uniform(low, high)
+        self.set_state(physics, state)
+        reseed_usbl(physics, self.random.randint(0, USBL_SEED_LIMIT, dtype=np.int64))
+        super().initialize_episode(physics)
+
+    def set_state(self, physics, state):
+        raise NotImplementedError
+
+    def before_step(self, action, physics):
+        physics.set_control(check_action(action, self.action_spec(physics)))
+
+    def get_reward(self, physics):
+        error = physics.position() - np.asarray(self.GOAL)
+        return REWARD_WEIGHT * float(error @ error)
+
+    @staticmethod
+    def observation(**arrays):
+        """An OrderedDict of float64 copies, so no step's observation aliases another's."""
+        return collections.OrderedDict(
+            (name, np.array(value, dtype=np.float64, copy=True).reshape(-1))
+            for name, value in arrays.items()
+        )
+
+
+def bounded(low, high, name):
+    """A float64 BoundedArray spec from per-dimension bounds."""
+    low = np.asarray(low, dtype=np.float64)
+    return specs.BoundedArray(low.shape, np.float64, low, np.asarray(high, np.float64), name=name)
