@@ -23,7 +23,10 @@ HORIZON = 40  # T control steps
 _DEFAULT_TIME_LIMIT = CONTROL_TIMESTEP * HORIZON
 SPEED = 5.0  # V [m/s]
 MAX_YAW_RATE = np.deg2rad(15.0)  # |omega| <= 15 deg/s
-LAG_STEPS = 3.0  # tau: Delta / tau = 1/6 of the rate error is removed per control step
+# tau of the paper's printed equation theta_dot' = theta_dot + (Delta / tau)(omega - theta_dot),
+# read in seconds: Delta / tau = 0.5 / 3 = 1/6 of the rate error is removed per control step. (The
+# text calls tau "a 3-step delay"; its equation, which we follow, is what fixes the factor.)
+LAG_TAU = 3.0
 
 SUITE = containers.TaggedTasks()
 
