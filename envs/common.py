@@ -31,6 +31,16 @@ USBL_SENSOR = "usbl"
 USBL_SEED_LIMIT = 2**53
 
 
+def navigate_reward(position, goal):
+    """Sec. 3.1 reward R = xbar^T Q xbar, Q = -0.1 I, xbar = position - goal.
+
+    position: (..., k), goal: (k,)  ->  (...,). Vectorised: the learner applies this same function
+    to model-predicted states.
+    """
+    error = np.asarray(position, dtype=np.float64) - np.asarray(goal, dtype=np.float64)
+    return REWARD_WEIGHT * np.sum(error * error, axis=-1)
+
+
 def read_model(filename):
     """Returns the text of ``models/<filename>``."""
     return (MODELS_DIR / filename).read_text()
@@ -149,8 +159,7 @@ class Navigate(base.Task):
         physics.set_control(check_action(action, self.action_spec(physics)))
 
     def get_reward(self, physics):
-        error = physics.position() - np.asarray(self.GOAL)
-        return REWARD_WEIGHT * float(error @ error)
+        return float(navigate_reward(physics.position(), self.GOAL))
 
     @staticmethod
     def observation(**arrays):

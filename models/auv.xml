@@ -61,7 +61,8 @@
       <site name="surge_thruster" pos="-0.19 0 0" size="0.02"/>
       <site name="vertical_thruster" pos="0 0 0" size="0.02"/>
       <site name="yaw_thrusters" pos="0 0 0" size="0.02"/>
-      <site name="transponder" pos="0 0 0.2" size="0.05" material="transponder"/>
+      <!-- The USBL transponder at the body origin, so usbl measures the body position. -->
+      <site name="transponder" pos="0 0 0" size="0.05" material="transponder"/>
       <camera name="tracking" mode="trackcom" pos="-2.5 -2.5 2" xyaxes="1 -1 0 .4 .4 .8"
               fovy="60"/>
       <plugin plugin="hetpg.hydrodynamics">

@@ -1,0 +1,145 @@
+"""Transition logs from the true environment, model training sets, atomic files.
+
+A :class:`Transitions` log holds, for every control step of every trajectory (rows in time order,
+trajectory after trajectory):
+
+    states       (n_rows, n)   observed model state s_t (hetpg.domains: USBL position + proprioception)
+    actions      (n_rows, m)   a_t
+    next_states  (n_rows, n)   observed s_{t+1}
+    true_states  (n_rows, n)   the true s_t in the same coordinates (evaluation only)
+    true_next    (n_rows, n)   the true s_{t+1}
+    rewards      (n_rows,)     the environment's reward for the step
+    episode      (n_rows,)     trajectory index
+
+Model inputs are (s_t, a_t). Targets are, by default, state differences s_{t+1} - s_t (Deisenroth
+and Rasmussen's choice: the GP prior of zero mean then means "the state does not change", which
+extrapolates far better than "the state is zero"); ``target="absolute"`` gives s_{t+1}, which is
+what Sec. 2.1 literally says.
+"""
+
+import dataclasses
+import json
+import os
+import pathlib
+import tempfile
+
+import numpy as np
+
+TARGETS = ("delta", "absolute")
+_FIELDS = ("states", "actions", "next_states", "true_states", "true_next", "rewards", "episode")
+
+
+@dataclasses.dataclass
+class Transitions:
+    states: np.ndarray
+    actions: np.ndarray
+    next_states: np.ndarray
+    true_states: np.ndarray
+    true_next: np.ndarray
+    rewards: np.ndarray
+    episode: np.ndarray
+
+    def __len__(self):
+        return len(self.states)
+
+    @property
+    def n_episodes(self):
+        return int(np.unique(self.episode).size)
+
+    def inputs(self):
+        """Model inputs X = [s_t, a_t]: (n_rows, n + m)."""
+        return np.hstack([self.states, self.actions])
+
+    def targets(self, target="delta"):
+        """Model targets Y: s_{t+1} - s_t ("delta") or s_{t+1} ("absolute"), (n_rows, n)."""
+        check_target(target)
+        return self.next_states - self.states if target == "delta" else self.next_states.copy()
+
+    def concatenate(self, other):
+        """This log followed by `other` (episode indices of `other` shifted after ours)."""
+        if len(self) == 0:
+            return other
+        offset = self.episode.max() + 1
+        merged = {f: np.concatenate([getattr(self, f), getattr(other, f)]) for f in _FIELDS}
+        merged["episode"] = np.concatenate([self.episode, other.episode + offset])
+        return Transitions(**merged)
+
+    def save(self, path):
+        """Writes the log to `path` (.npz) atomically."""
+        write_atomic(path, lambda f: np.savez(f, **{k: getattr(self, k) for k in _FIELDS}))
+
+    @classmethod
+    def load(cls, path):
+        with np.load(path) as data:
+            missing = [f for f in _FIELDS if f not in data]
+            if missing:
+                raise ValueError(f"{path}: not a transition log (missing {missing})")
+            return cls(**{f: data[f] for f in _FIELDS})
+
+    @classmethod
+    def empty(cls, n_state, n_action):
+        z = np.zeros((0, n_state))
+        return cls(z, np.zeros((0, n_action)), z.copy(), z.copy(), z.copy(), np.zeros(0),
+                   np.zeros(0, dtype=np.int64))
+
+
+def check_target(target):
+    if target not in TARGETS:
+        raise ValueError(f"target: expected one of {TARGETS}, got {target!r}")
+
+
+def next_state_from_target(states, prediction, target):
+    """Inverse of ``Transitions.targets``: the predicted next state."""
+    return states + prediction if target == "delta" else prediction
+
+
+def collect(env, domain, policy, n_trajectories):
+    """Runs `n_trajectories` episodes of `policy` in the dm_env `env`; returns their Transitions.
+
+    The policy acts on the observed model state, as on the robot. The start of each episode is
+    the task's (fixed or uniform, with the task's own seeded ``random``).
+    """
+    rows = {f: [] for f in _FIELDS}
+    for episode in range(n_trajectories):
+        timestep = env.reset()
+        state = domain.observe(timestep.observation)
+        true_state = domain.true_state(env.physics.state())
+        while not timestep.last():
+            action = policy(state)
+            timestep = env.step(action)
+            next_state = domain.observe(timestep.observation)
+            true_next = domain.true_state(env.physics.state())
+            for field, value in zip(_FIELDS, (state, action, next_state, true_state, true_next,
+                                              timestep.reward, episode)):
+                rows[field].append(value)
+            state, true_state = next_state, true_next
+    arrays = {f: np.asarray(v, dtype=np.float64) for f, v in rows.items()}
+    arrays["episode"] = arrays["episode"].astype(np.int64)
+    return Transitions(**arrays)
+
+
+def write_atomic(path, write):
+    """Calls ``write(file)`` on a temporary file beside `path`, then renames it over `path`.
+
+    A crash mid-write leaves the previous file intact: readers see the old or the new file,
+    never a torn one.
+    """
+    path = pathlib.Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            write(f)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def write_json(path, obj):
+    """Writes `obj` as indented JSON to `path` atomically."""
+    text = json.dumps(obj, indent=2, sort_keys=True) + "\n"
+    write_atomic(path, lambda f: f.write(text.encode()))

@@ -1,0 +1,182 @@
+"""Batched model rollouts and the central-difference gradient (Alg. 3) against independent truths."""
+
+import numpy as np
+import pytest
+
+from envs import common
+from hetpg import domains
+from hetpg.gp import GP
+from hetpg.pg import central_difference_gradient, learning_rate
+from hetpg.policy import LinearPolicy
+from hetpg.rollout import rollout_returns, rollout_returns_loop
+
+
+class LinearModel:
+    """s' = A s + B a as a "delta" model: predict([s, a]) = ((A - I) s + B a, var)."""
+
+    def __init__(self, A, B, var=0.0):
+        self.A, self.B, self.var = A, B, var
+        self.calls = 0
+
+    def predict(self, X):
+        self.calls += 1
+        n = self.A.shape[0]
+        s, a = X[:, :n], X[:, n:]
+        mean = s @ (self.A - np.eye(n)).T + a @ self.B.T
+        return mean, np.full_like(mean, self.var)
+
+
+def _point_like():
+    """The paper's point robot in the state (x, x_dot, y, y_dot), Delta = 0.5."""
+    A = np.eye(4)
+    A[0, 1] = A[2, 3] = 0.5
+    B = np.zeros((4, 2))
+    B[1, 0] = B[3, 1] = 1.0
+    goal = np.array([100.0, 0.0, 100.0, 0.0])
+    policy = LinearPolicy(goal, [0, 1, 2, 3], [-1e6, -1e6], [1e6, 1e6])
+    return A, B, goal, policy
+
+
+def _reward(goal):
+    return lambda states: common.navigate_reward(states[..., [0, 2]], goal[[0, 2]])
+
+
+def _analytic_return_and_gradient(A, B, K, goal, start, horizon):
+    """Forward-mode derivative of eta = sum_t R(x_t) with x_{t+1} = A x_t + B K (x_t - g)."""
+    n, m = B.shape
+    x = start.copy()
+    dx = np.zeros((n, m * n))  # d x / d vec(K), row-major K
+    eta, grad = 0.0, np.zeros(m * n)
+    select = np.zeros((2, n))
+    select[0, 0] = select[1, 2] = 1.0
+    for _ in range(horizon):
+        error = x - goal
+        # d(K e)/dvec(K) = kron(I_m, e^T) + K de
+        da = np.kron(np.eye(m), error[None]) + K @ dx
+        x = A @ x + B @ (K @ error)
+        dx = A @ dx + B @ da
+        position_error = select @ (x - goal)
+        eta += -0.1 * position_error @ position_error
+        grad += -0.2 * position_error @ (select @ dx)
+    return eta, grad
+
+
+def test_central_difference_matches_analytic_gradient_of_a_linear_quadratic_problem():
+    A, B, goal, policy = _point_like()
+    K = np.array([[-0.1, -0.4, 0.02, 0.0], [0.01, 0.0, -0.08, -0.5]])
+    start = np.array([40.0, 0.0, 40.0, 0.0])
+    model = LinearModel(A, B)
+    horizon = 20
+
+    def evaluate(batch):
+        return rollout_returns(model, policy, batch, start[None], horizon, _reward(goal))
+
+    grad = central_difference_gradient(evaluate, K.ravel(), 1e-4)
+    eta, expected = _analytic_return_and_gradient(A, B, K, goal, start, horizon)
+    np.testing.assert_allclose(evaluate(K.ravel()[None])[0], eta, rtol=1e-12)
+    np.testing.assert_allclose(grad, expected, rtol=1e-6, atol=1e-6 * np.abs(expected).max())
+    # All 2d perturbed rollouts went through one batched predict per time step.
+    assert model.calls == 2 * horizon
+
+
+def test_central_difference_is_exact_for_a_quadratic():
+    H = np.array([[2.0, 0.3], [0.3, 1.0]])
+    b = np.array([1.0, -2.0])
+
+    def evaluate(batch):
+        return -0.5 * np.einsum("pi,ij,pj->p", batch, H, batch) + batch @ b
+
+    theta = np.array([0.7, -0.2])
+    np.testing.assert_allclose(central_difference_gradient(evaluate, theta, [0.5, 0.01]),
+                               b - H @ theta, rtol=1e-12)
+    with pytest.raises(ValueError, match="dtheta"):
+        central_difference_gradient(evaluate, theta, 0.0)
+
+
+def _fitted_gp(domain_name, seed=0):
+    """A small GP fitted to random transitions of a smooth synthetic system."""
+    domain = domains.get(domain_name)
+    policy = domain.make_policy()
+    rng = np.random.default_rng(seed)
+    n = 60
+    states = domain.goal_state + 40 * rng.standard_normal((n, domain.n_state))
+    actions = rng.uniform(policy.low, policy.high, size=(n, policy.n_actions))
+    X = np.hstack([states, actions])
+    Y = 0.1 * np.tanh(X[:, : domain.n_state] / 50) + 0.05 * rng.standard_normal((n, domain.n_state))
+    Y[:, 0] += actions[:, 0]
+    return GP(optimizer=None).fit(X, Y), domain, policy
+
+
+@pytest.mark.parametrize("name", ["point", "usv", "auv"])
+@pytest.mark.parametrize("mode, particles", [("mean", 1), ("sample", 3)])
+def test_batched_rollouts_equal_the_per_rollout_loop(name, mode, particles):
+    model, domain, policy = _fitted_gp(name)
+    rng = np.random.default_rng(1)
+    params = policy.params + 0.01 * rng.standard_normal((4, policy.n_params))
+    starts = np.vstack([domain.start_state, domain.start_state + 5.0])
+    kwargs = dict(gamma=0.95, mode=mode, particles=particles)
+    batched = rollout_returns(model, policy, params, starts, 6, domain.reward,
+                              rng=np.random.default_rng(7), **kwargs)
+    loop = rollout_returns_loop(model, policy, params, starts, 6, domain.reward,
+                                rng=np.random.default_rng(7), **kwargs)
+    np.testing.assert_allclose(batched, loop, rtol=1e-9)
+
+
+def test_sample_mode_shares_random_numbers_across_parameter_vectors():
+    A, B, goal, policy = _point_like()
+    model = LinearModel(A, B, var=4.0)
+    theta = np.zeros(policy.n_params)
+    # Identical parameter vectors see identical noise: identical returns.
+    eta = rollout_returns(model, policy, np.vstack([theta, theta]), goal[None] - 30, 10,
+                          _reward(goal), mode="sample", particles=5,
+                          rng=np.random.default_rng(0))
+    assert eta[0] == eta[1]
+
+
+def test_sample_mode_mean_converges_to_the_analytic_expectation():
+    """With the identity dynamics and noise var v on x, E[R(x_T)] = -0.1 (e^2 + T v) exactly."""
+    A = np.eye(4)
+    B = np.zeros((4, 2))
+    goal = np.array([100.0, 0.0, 100.0, 0.0])
+    policy = LinearPolicy(goal, [0], [-1, -1], [1, 1], params=np.zeros(2))
+
+    class NoisyIdentity(LinearModel):
+        def predict(self, X):
+            mean, var = super().predict(X)
+            var[:, [1, 2, 3]] = 0.0
+            return mean, var
+
+    model = NoisyIdentity(A, B, var=2.0)
+    start = np.array([[90.0, 0.0, 100.0, 0.0]])
+    particles = 20000
+    eta = rollout_returns(model, policy, policy.params[None], start, 3, _reward(goal),
+                          mode="sample", particles=particles, rng=np.random.default_rng(3))
+    expected = sum(-0.1 * (100.0 + 2.0 * t) for t in (1, 2, 3))
+    # sd of one return = 0.1 * sd(sum_t (e + W_t)^2) < 12.2: 5 sd of the mean is < 0.45.
+    assert abs(eta[0] - expected) < 0.45
+
+
+def test_rollout_argument_errors():
+    A, B, goal, policy = _point_like()
+    model = LinearModel(A, B)
+    start = goal[None]
+    with pytest.raises(ValueError, match="mode"):
+        rollout_returns(model, policy, np.zeros((1, 8)), start, 3, _reward(goal), mode="median")
+    with pytest.raises(ValueError, match="rng"):
+        rollout_returns(model, policy, np.zeros((1, 8)), start, 3, _reward(goal), mode="sample")
+    with pytest.raises(ValueError, match="horizon"):
+        rollout_returns(model, policy, np.zeros((1, 8)), start, 0, _reward(goal))
+    with pytest.raises(ValueError, match="gamma"):
+        rollout_returns(model, policy, np.zeros((1, 8)), start, 3, _reward(goal), gamma=1.5)
+
+
+def test_robbins_monro_schedule():
+    assert learning_rate(0.1, 0) == learning_rate(0.1, 99) == 0.1
+    rates = np.array([learning_rate(1.0, i, "robbins-monro", 10.0) for i in range(100000)])
+    assert rates[0] == 1.0 and rates[10] == pytest.approx(0.5)
+    # Divergent sum: each decade of updates adds decay * ln(10) (about 23); convergent squares:
+    # sum 1 / (1 + i / 10)^2 = 100 sum_{k >= 10} 1 / k^2 < 100 / 9.5.
+    assert rates.sum() - rates[:10000].sum() > 0.95 * 10 * np.log(10)
+    assert (rates**2).sum() < 100 / 9.5
+    with pytest.raises(ValueError, match="schedule"):
+        learning_rate(1.0, 0, "adam")
