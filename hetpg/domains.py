@@ -120,7 +120,8 @@ DOMAINS = {
         observe=_point_observe,
         true_state=lambda s: np.asarray(s, dtype=np.float64).copy(),
         make_policy=_point_policy,
-        defaults=dict(beta=2e-6, dtheta=1e-3, trajectories=10, updates=200, gamma=1.0),
+        defaults=dict(beta=1e-6, max_step=0.01, dtheta=1e-3, trajectories=10, updates=200,
+                      gamma=1.0),
     ),
     "usv": Domain(
         name="usv",
@@ -133,7 +134,8 @@ DOMAINS = {
         observe=_usv_observe,
         true_state=lambda s: np.asarray(s, dtype=np.float64).copy(),
         make_policy=_usv_policy,
-        defaults=dict(beta=1e-8, dtheta=1e-4, trajectories=10, updates=200, gamma=1.0),
+        defaults=dict(beta=1e-7, max_step=0.005, dtheta=1e-4, trajectories=10, updates=200,
+                      gamma=1.0),
     ),
     "auv": Domain(
         name="auv",
@@ -146,7 +148,8 @@ DOMAINS = {
         observe=_auv_observe,
         true_state=lambda s: np.asarray(s, dtype=np.float64)[_AUV_TRUE],
         make_policy=_auv_policy,
-        defaults=dict(beta=1e-7, dtheta=1e-3, trajectories=5, updates=50, gamma=1.0),
+        defaults=dict(beta=1e-6, max_step=0.005, dtheta=1e-3, trajectories=5, updates=50,
+                      gamma=1.0),
     ),
 }
 

@@ -320,12 +320,19 @@ class _Posterior:
         self.L, self.jitter = _cholesky(K, jitter, max_jitter, output, theta)
         self.alpha = linalg.cho_solve((self.L, True), y, check_finite=False)
         self.log_length, self.log_signal, self.theta = log_length, log_signal, theta
+        self._L_inv = None
 
     def predict(self, Xs_std, X_std):
         """Latent mean and variance at Xs_std: (k,), (k,) (standardised units)."""
         Ks = _cross_kernel(Xs_std, X_std, self.log_length, self.log_signal)
         mean = Ks @ self.alpha
-        V = linalg.solve_triangular(self.L, Ks.T, lower=True, check_finite=False)
+        if self._L_inv is None:
+            # L^-1 once per conditioning: each predict's variance is then one matrix product,
+            # several times faster than a triangular solve for the small query batches of a
+            # rollout step (and the same cost for large ones).
+            self._L_inv = linalg.solve_triangular(self.L, np.eye(len(self.L)), lower=True,
+                                                  check_finite=False)
+        V = self._L_inv @ Ks.T
         var = np.exp(2.0 * self.log_signal) - np.einsum("ij,ij->j", V, V)
         return mean, np.maximum(var, 0.0)
 
@@ -510,6 +517,11 @@ class HeteroscedasticGP(_Standardised):
     seed : int, numpy.random.Generator or None; all randomness (E-step draws, restarts).
     optimizer, n_restarts, jitter, max_jitter : as for GP (restarts apply to the initial
         standard GP fit only).
+    h_optimize : "every" (default) re-maximises the h-process evidence in every E step;
+        "first" only in the first E step of a fit, later E steps re-condition the h-process on
+        the new z with those hyperparameters (one Cholesky instead of an optimisation). With a
+        warm start (``init``) the h hyperparameters are already near their optimum, which is
+        how the policy learner refits after every update.
 
     Attributes (after fit)
     ----------------------
@@ -522,9 +534,13 @@ class HeteroscedasticGP(_Standardised):
     """
 
     def __init__(self, n_samples=100, tol=1e-4, max_iter=1000, seed=None, optimizer="L-BFGS-B",
-                 n_restarts=0, jitter=DEFAULT_JITTER, max_jitter=DEFAULT_MAX_JITTER):
+                 n_restarts=0, jitter=DEFAULT_JITTER, max_jitter=DEFAULT_MAX_JITTER,
+                 h_optimize="every"):
         _check_optimizer(optimizer)
         _check_jitter(jitter, max_jitter)
+        if h_optimize not in ("every", "first"):
+            raise ValueError(f"h_optimize must be 'every' or 'first'; got {h_optimize!r}")
+        self.h_optimize = h_optimize
         if int(n_samples) != n_samples or n_samples < 1:
             raise ValueError(f"n_samples must be an integer >= 1; got {n_samples}")
         if not (np.isfinite(tol) and tol > 0):
@@ -576,9 +592,10 @@ class HeteroscedasticGP(_Standardised):
                 z_mean, z_std = _standardiser(z[:, None])
                 z_s = (z - z_mean[0]) / z_std[0]
                 # h-process: maximise its evidence (warm-started), then Eq. 4 at the inputs
-                theta_h[j], _ = _maximise_evidence(
-                    theta_h[j], self._X, z_s, None, True, h_bounds, method, 0, rng,
-                    self.jitter, self.max_jitter, j)
+                if t == 1 or self.h_optimize == "every":
+                    theta_h[j], _ = _maximise_evidence(
+                        theta_h[j], self._X, z_s, None, True, h_bounds, method, 0, rng,
+                        self.jitter, self.max_jitter, j)
                 self._z_mean[j], self._z_std[j] = z_mean[0], z_std[0]
                 noise[:, j] = self._h_mean_at_training(self._h_posterior(theta_h[j], j), j)
                 # Alg. 1 line 9 (M step): theta_f maximising Eq. 6 with K_g = diag(exp(mu_h))

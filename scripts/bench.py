@@ -9,14 +9,20 @@ Sections are functions ``bench_<name>(args)`` registered in ``SECTIONS``; each p
 table with the reference and the ratio. Timing goals live here, never in tests.
 """
 
-import argparse
-import contextlib
 import os
-import sys
-import time
-import warnings
 
-import numpy as np
+os.environ.setdefault("MUJOCO_GL", "egl")
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # tests/conftest.py: 2 threads thrash here
+
+import argparse  # noqa: E402
+import contextlib  # noqa: E402
+import re  # noqa: E402
+import sys  # noqa: E402
+import tempfile  # noqa: E402
+import time  # noqa: E402
+import warnings  # noqa: E402
+
+import numpy as np  # noqa: E402
 
 try:
     import hetpg  # noqa: F401
@@ -121,7 +127,195 @@ def bench_predict(args):
            ["model", "ours s", "points/s", "sklearn s", "speedup"], rows)
 
 
-SECTIONS = {"gp": bench_gp, "hetgp": bench_hetgp, "predict": bench_predict}
+def _strip_usbl(xml):
+    """The model text without the USBL sensor (the plugin-cost reference)."""
+    xml = re.sub(r"<sensor>.*?</sensor>", "", xml, flags=re.S)
+    return xml.replace('<plugin plugin="hetpg.usbl"/>', "")
+
+
+def _rate(fn, min_time):
+    """Calls per second of fn(), over at least `min_time` seconds after one warm-up call."""
+    fn()
+    calls, start = 0, time.perf_counter()
+    while True:
+        fn()
+        calls += 1
+        elapsed = time.perf_counter() - start
+        if elapsed >= min_time:
+            return calls / elapsed
+
+
+def bench_suite(args):
+    """Control steps per second through envs vs raw mj_step (same substeps); USBL plugin cost."""
+    import mujoco
+
+    import envs
+
+    min_time = 0.5 if args.quick else 2.0
+    rows = []
+    for domain, task in envs.ALL_TASKS:
+        env = envs.load(domain, task, task_kwargs={"random": 0})
+        env.reset()
+        spec = env.action_spec()
+        action = (spec.minimum + spec.maximum) / 2
+        n_sub = env._n_sub_steps
+
+        def env_step():
+            if env.step(action).last():
+                env.reset()
+
+        model, data = env.physics.model.ptr, env.physics.data.ptr
+        xml, assets = getattr(envs, domain).get_model_and_assets()
+        bare = mujoco.MjModel.from_xml_string(_strip_usbl(xml), assets)
+        bare_data = mujoco.MjData(bare)
+        env_rate = _rate(env_step, min_time)
+        raw_rate = _rate(lambda: mujoco.mj_step(model, data, n_sub), min_time)
+        bare_rate = _rate(lambda: mujoco.mj_step(bare, bare_data, n_sub), min_time)
+        rows.append([domain, str(n_sub), env_rate, raw_rate, env_rate / raw_rate, bare_rate,
+                     raw_rate / bare_rate])
+    _table("suite: control steps/s through envs vs raw mj_step with the same substeps",
+           ["domain", "substeps", "envs steps/s", "raw steps/s", "envs/raw",
+            "raw without USBL", "with/without USBL"], rows)
+
+
+def bench_rollout(args):
+    """Batched model rollouts (hetpg.rollout) vs the per-rollout loop: goal speedup >= 10."""
+    from hetpg import domains
+    from hetpg.rollout import rollout_returns, rollout_returns_loop
+
+    rows = []
+    for name in ("point", "usv", "auv"):
+        domain = domains.get(name)
+        policy = domain.make_policy()
+        rng = np.random.default_rng(0)
+        n = 200
+        states = domain.goal_state + 40 * rng.standard_normal((n, domain.n_state))
+        actions = rng.uniform(policy.low, policy.high, (n, policy.n_actions))
+        X = np.hstack([states, actions])
+        Y = 0.1 * np.tanh(states / 50) + 0.05 * rng.standard_normal(states.shape)
+        model = GP(optimizer=None).fit(X, Y)
+        d = policy.n_params
+        params = policy.params + 1e-3 * rng.standard_normal((2 * d, d))  # Alg. 3's batch
+        horizon = 5 if args.quick else domain.horizon
+        start = domain.start_state[None]
+        _, t_batch = _timed(lambda: rollout_returns(model, policy, params, start, horizon,
+                                                    domain.reward))
+        loop_params = params[:4]  # the loop is slow: time 4 vectors, scale to 2d
+        _, t_loop = _timed(lambda: rollout_returns_loop(model, policy, loop_params, start,
+                                                        horizon, domain.reward))
+        t_loop *= len(params) / len(loop_params)
+        rows.append([name, str(2 * d), str(horizon), t_batch, t_loop, t_loop / t_batch])
+    _table("rollout: 2d perturbed policies, batched vs per-rollout loop (loop scaled from 4)",
+           ["domain", "policies", "T", "batched s", "loop s", "speedup"], rows)
+
+
+def bench_update(args):
+    """One Alg. 2 update per domain, split into collection, model fit and gradient."""
+    from hetpg.pg import Config, Trainer
+
+    rows = []
+    for name in ("point", "usv", "auv"):
+        for model in ("het", "gp"):
+            trainer = Trainer(Config(domain=name, model=model, updates=3))
+            times = []
+            for _ in range(1 if args.quick else 3):  # later updates are warm-started
+                row, _ = trainer.step()
+                times.append([row["collect_time"], row["fit_time"], row["gradient_time"],
+                              row["em_iterations"]])
+            collect_s, fit_s, grad_s, em = times[-1]
+            total = collect_s + fit_s + grad_s
+            rows.append([name, model, str(trainer.config.trajectories), str(row["n_train"]),
+                         collect_s, fit_s, str(int(em)), grad_s, total,
+                         total * trainer.config.updates / 60.0])
+    _table("update: one Alg. 2 update (the last of 3, warm-started), seconds",
+           ["domain", "model", "N", "points", "collect", "fit", "EM it", "gradient", "total",
+            "default run min"], rows)
+
+
+def _fps(call, frames):
+    start = time.perf_counter()
+    for _ in range(frames):
+        call()
+    return frames / (time.perf_counter() - start)
+
+
+def _interleaved(calls, frames, rounds):
+    """Best-of-`rounds` fps of each zero-argument call, alternating so drift hits all alike."""
+    best = [0.0] * len(calls)
+    for _ in range(rounds):
+        for i, call in enumerate(calls):
+            best[i] = max(best[i], _fps(call, frames))
+    return best
+
+
+def _full_episode(domain_name, width, height):
+    """A VideoRenderer and an Overlay holding a whole episode, at the episode's last state."""
+    import envs
+    from hetpg import domains, render
+
+    domain = domains.get(domain_name)
+    env = envs.load(domain_name, "navigate", task_kwargs={"random": 0})
+    renderer = render.VideoRenderer(env.physics, width, height)
+    overlay = render.make_overlay(env.physics, height=height)
+    policy = domain.make_policy()
+    timestep = env.reset()
+    overlay.record(env.physics.named.data.site_xpos["transponder"],
+                   timestep.observation["usbl"] + env.physics.named.data.site_xpos["beacon"])
+    while not timestep.last():
+        timestep = env.step(policy(domain.observe(timestep.observation)))
+        overlay.record(env.physics.named.data.site_xpos["transponder"],
+                       timestep.observation["usbl"] + env.physics.named.data.site_xpos["beacon"])
+    return env, renderer, overlay
+
+
+def bench_render(args):
+    """Prints an aligned table: render case, fps ours, fps raw, ratio (goal >= 0.8)."""
+    import mujoco
+
+    from hetpg import render
+
+    width, height = 640, 480
+    frames, rounds = (10, 2) if args.quick else (30, 3)
+    domain_names = ("usv",) if args.quick else ("point", "usv", "auv")
+    rows = []
+    for name in domain_names:
+        env, ours, overlay = _full_episode(name, width, height)
+        raw = mujoco.Renderer(env.physics.model.ptr, height, width)
+        data = env.physics.data.ptr
+
+        def raw_frame():
+            raw.update_scene(data, camera=render.DEFAULT_CAMERA)
+            raw.render()
+
+        fps_ours, fps_raw = _interleaved([lambda: ours.frame(overlay), raw_frame], frames, rounds)
+        rows.append((f"frame {name} ({overlay.n_geoms} overlay geoms)", fps_ours, fps_raw))
+        if name == "usv":
+            steps = 10 if args.quick else 40
+            with tempfile.TemporaryDirectory() as tmp:
+                start = time.perf_counter()
+                result = render.render_video(name, env_policy(name), os.path.join(tmp, "v.mp4"),
+                                             width=width, height=height, steps=steps,
+                                             progress=False)
+                fps_video = result.frames / (time.perf_counter() - start)
+            rows.append((f"video {name} end to end (sim + mp4)", fps_video, fps_raw))
+        ours.close()
+        raw.close()
+
+    _table(f"render {width}x{height}: hetpg.render vs raw mujoco.Renderer, goal ratio >= 0.8",
+           ["case", "fps ours", "fps raw", "ratio"],
+           [[case, ours_fps, raw_fps, ours_fps / raw_fps] for case, ours_fps, raw_fps in rows])
+    return rows
+
+
+def env_policy(domain_name):
+    from hetpg import domains
+
+    return domains.get(domain_name).make_policy()
+
+
+SECTIONS = {"gp": bench_gp, "hetgp": bench_hetgp, "predict": bench_predict,
+            "suite": bench_suite, "rollout": bench_rollout, "update": bench_update,
+            "render": bench_render}
 
 
 def main(argv=None):

@@ -327,3 +327,36 @@ def test_non_positive_definite_kernel_raises_linalg_error_with_context():
     assert "max_jitter=0.0e+00" in message
     # the escalation rescues the same matrix once the cap allows a jitter
     GP(optimizer=None, jitter=0.0, max_jitter=1e-9).fit(X, Y, init=[good, degenerate])
+
+
+def test_h_optimize_first_tracks_noise_over_many_draws():
+    """The learner's setting (h_optimize="first") on 8 draws of the sine problem (seeds 0..7).
+
+    Measured: correlation of fitted and true sd 0.955..0.995 on every draw; mean absolute
+    relative sd error below the homoscedastic GP's on 7 of 8; NLPD minus the standard GP's
+    -0.072..+0.014, mean -0.027 (lower on 5 of 8). Asserted with margin: correlation >= 0.9 on
+    all, the sd error beaten on >= 6 of 8, and a lower NLPD on average over the draws.
+    """
+    x = np.linspace(0.05, 0.95, 181)[:, None]
+    true_sd = x[:, 0] + 0.5
+    wins, nlpd_differences = 0, []
+    for seed in range(8):
+        rng = np.random.default_rng(seed)
+        X, y = _sine_data(rng, 200)
+        X_test, y_test = _sine_data(rng, 2000)
+        gp = GP().fit(X, y)
+        hgp = HeteroscedasticGP(seed=seed, h_optimize="first").fit(X, y)
+        sd = np.sqrt(hgp.noise_variance(x))
+        assert np.corrcoef(sd, true_sd)[0, 1] >= 0.9
+        homoscedastic_sd = np.sqrt(gp.predict(x)[1] - gp.predict(x, noise=False)[1])
+        wins += np.mean(np.abs(sd / true_sd - 1)) < np.mean(np.abs(homoscedastic_sd / true_sd - 1))
+
+        def nlpd(model):
+            mean, var = model.predict(X_test)
+            return np.mean(0.5 * np.log(2 * np.pi * var) + 0.5 * (y_test - mean) ** 2 / var)
+
+        nlpd_differences.append(nlpd(hgp) - nlpd(gp))
+    assert wins >= 6
+    assert np.mean(nlpd_differences) < 0
+    with pytest.raises(ValueError, match="h_optimize"):
+        HeteroscedasticGP(h_optimize="never")

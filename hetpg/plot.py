@@ -1,0 +1,366 @@
+"""Figures of the paper from run directories: learning curves (Fig. 2), trajectories over the noise
+field (Fig. 4) and one-step model error against training data (Fig. 3a).
+
+    from hetpg import plot
+    fig = plot.learning_curves_figure(plot.load_runs(["runs/usv-het-n10-s0", ...]))
+    plot.save_figure(fig, "fig2.png", pdf=True)
+
+Every ``*_figure`` function returns a matplotlib Figure (Agg backend, nothing is shown); the
+array-level functions (``learning_curves_from_arrays``, ``model_error_from_arrays``,
+``trajectories_figure``) take plain arrays or policies so that sweeps can call them directly.
+Run-directory problems raise ``hetpg.runs.RunDirectoryError`` naming the path.
+"""
+
+import csv
+import dataclasses
+import io
+import pathlib
+
+import matplotlib
+
+matplotlib.use("Agg")
+
+import matplotlib.colors  # noqa: E402
+import matplotlib.pyplot as plt  # noqa: E402
+import matplotlib.ticker  # noqa: E402
+import numpy as np  # noqa: E402
+
+from hetpg import domains  # noqa: E402
+from hetpg.data import write_atomic  # noqa: E402
+from hetpg.runs import METRICS, RunDirectoryError, read_config, read_policy  # noqa: E402
+
+POLICIES = "policies.npz"  # optional: ``params`` (U + 1, d), row i = parameters after update i
+MODEL_LABELS = {"het": "heteroscedastic GP", "gp": "standard GP"}
+MODEL_COLOURS = {"het": "tab:red", "gp": "tab:blue"}
+# Sec. 3.1 noise constants (the models' hetpg.usbl config): sigma(r) = alpha_a exp(alpha_x r^2).
+ALPHA_A = 1.0
+ALPHA_X = 1e-4
+VIEW_LIMITS = (-100.0, 250.0)  # [m] the widest trajectory view: the arena and some
+
+
+@dataclasses.dataclass
+class RunData:
+    path: pathlib.Path
+    config: object  # hetpg.pg.Config as written (config.json)
+    metrics: dict  # column -> (rows,) float array
+
+
+def _number(text):
+    if text in ("", None):
+        return np.nan
+    if text in ("True", "False"):  # em_converged
+        return float(text == "True")
+    return float(text)
+
+
+def load_metrics(path):
+    """metrics.csv of run `path` as column -> (rows,) float arrays (blank -> NaN, bools -> 0/1).
+
+    Raises RunDirectoryError naming the file for a missing file, no rows, a missing ``update`` or
+    ``true_return`` column, or a value that is not a number.
+    """
+    file = pathlib.Path(path) / METRICS
+    if not file.is_file():
+        raise RunDirectoryError(f"{path} has no {METRICS}")
+    with open(file, newline="") as f:
+        rows = list(csv.DictReader(f))
+    if not rows:
+        raise RunDirectoryError(f"{file} holds no rows")
+    missing = [c for c in ("update", "true_return") if c not in rows[0]]
+    if missing:
+        raise RunDirectoryError(f"{file}: missing column(s) {missing}")
+    columns = {}
+    for column in rows[0]:
+        values = []
+        for i, row in enumerate(rows):
+            try:
+                values.append(_number(row[column]))
+            except (TypeError, ValueError):
+                raise RunDirectoryError(
+                    f"{file}: row {i + 1}, column {column!r}: {row[column]!r} is not a number"
+                ) from None
+        columns[column] = np.array(values)
+    return columns
+
+
+def load_run(path):
+    """The config and metrics of run `path` (RunDirectoryError if it is not a run)."""
+    path = pathlib.Path(path)
+    if not path.is_dir():
+        raise RunDirectoryError(f"{path}: no such run directory")
+    return RunData(path, read_config(path), load_metrics(path))
+
+
+def load_runs(paths):
+    """``load_run`` of each path; at least one path."""
+    paths = list(paths)
+    if not paths:
+        raise ValueError("paths: expected at least one run directory")
+    return [load_run(p) for p in paths]
+
+
+def save_figure(fig, out, pdf=False):
+    """Writes `fig` to `out` (PNG, 150 dpi) and, with `pdf`, to `out` with a .pdf suffix.
+
+    Atomic (hetpg.data.write_atomic); returns the paths written. The figure is closed.
+    """
+    out = pathlib.Path(out)
+    if out.suffix.lower() != ".png":
+        raise ValueError(f"out: expected a .png path, got {str(out)!r}")
+    written = []
+    for path, fmt in [(out, "png")] + ([(out.with_suffix(".pdf"), "pdf")] if pdf else []):
+        buffer = io.BytesIO()
+        fig.savefig(buffer, format=fmt, dpi=150, bbox_inches="tight")
+        write_atomic(path, lambda f: f.write(buffer.getvalue()))
+        written.append(path)
+    plt.close(fig)
+    return written
+
+
+# -- Fig. 2: learning curves ---------------------------------------------------------------------
+
+
+def learning_curves_from_arrays(panels, band="std", title=None):
+    """Fig. 2 layout: one panel per (domain, N), one line per model, mean and a band over seeds.
+
+    panels: {(domain, N): {model: returns (S, U + 1)}} — true return of S seeds after each of U
+    updates (column 0: the initial policy). band: "std" (mean +- one standard deviation over
+    seeds) or "ci" (mean +- the 95 % normal interval of the mean, 1.96 std / sqrt(S)).
+    """
+    if band not in ("std", "ci"):
+        raise ValueError(f"band: expected 'std' or 'ci', got {band!r}")
+    if not panels:
+        raise ValueError("panels: expected at least one (domain, N) panel")
+    keys = sorted(panels, key=lambda k: (k[0], k[1]))
+    fig, axes = plt.subplots(1, len(keys), figsize=(4.2 * len(keys), 3.4), squeeze=False,
+                             sharey=len({k[0] for k in keys}) == 1)
+    for ax, key in zip(axes[0], keys):
+        domain, n = key
+        for model in sorted(panels[key]):
+            returns = np.atleast_2d(np.asarray(panels[key][model], dtype=np.float64))
+            mean = np.nanmean(returns, axis=0)
+            spread = np.nanstd(returns, axis=0)
+            seeds = returns.shape[0]
+            if band == "ci":
+                spread = 1.96 * spread / np.sqrt(seeds)
+            updates = np.arange(returns.shape[1])
+            colour = MODEL_COLOURS.get(model)
+            ax.plot(updates, mean, color=colour,
+                    label=f"{MODEL_LABELS.get(model, model)} ({seeds} seed{'s' * (seeds > 1)})")
+            ax.fill_between(updates, mean - spread, mean + spread, color=colour, alpha=0.25,
+                            linewidth=0)
+        ax.set_title(f"{domain}, N = {n} trajectories")
+        ax.set_xlabel("policy update")
+        ax.xaxis.set_major_locator(matplotlib.ticker.MaxNLocator(integer=True))
+        ax.grid(alpha=0.3)
+    axes[0][0].set_ylabel("true return")
+    axes[0][0].legend(loc="lower right", fontsize="small")
+    band_text = "mean ± 1 s.d. over seeds" if band == "std" else "mean ± 95 % CI over seeds"
+    fig.suptitle(title or f"Learning curves ({band_text})")
+    fig.tight_layout()
+    return fig
+
+
+def learning_curve_panels(runs):
+    """{(domain, N): {model: returns (S, U + 1)}} of loaded runs; seeds cut to the shortest run."""
+    grouped = {}
+    for run in runs:
+        key = (run.config.domain, run.config.trajectories)
+        grouped.setdefault(key, {}).setdefault(run.config.model, []).append(
+            run.metrics["true_return"])
+    panels = {}
+    for key, models in grouped.items():
+        panels[key] = {}
+        for model, curves in models.items():
+            length = min(len(c) for c in curves)
+            panels[key][model] = np.stack([c[:length] for c in curves])
+    return panels
+
+
+def learning_curves_figure(runs, band="std"):
+    """Fig. 2 from loaded runs (``load_runs``)."""
+    return learning_curves_from_arrays(learning_curve_panels(runs), band=band)
+
+
+# -- Fig. 3a: one-step model error ---------------------------------------------------------------
+
+
+def model_error_from_arrays(n_trajectories, errors, state_names, title=None):
+    """Fig. 3a: one-step mean squared error against the number of training trajectories.
+
+    n_trajectories: (K,) training-set sizes N; errors: {model: (K, n) MSE per state variable},
+    averaged over whatever the caller averaged (runs, updates). One colour per state variable,
+    one line style per model (solid het, dashed gp).
+    """
+    n_trajectories = np.asarray(n_trajectories, dtype=np.float64).reshape(-1)
+    order = np.argsort(n_trajectories)
+    fig, ax = plt.subplots(figsize=(5.5, 3.8))
+    styles = {"het": "-", "gp": "--"}
+    colours = plt.get_cmap("tab10")
+    for model in sorted(errors):
+        mse = np.asarray(errors[model], dtype=np.float64)
+        if mse.shape != (n_trajectories.size, len(state_names)):
+            raise ValueError(f"errors[{model!r}]: expected shape "
+                             f"({n_trajectories.size}, {len(state_names)}), got {mse.shape}")
+        for j, name in enumerate(state_names):
+            values = mse[order, j]
+            if not np.any(np.isfinite(values) & (values > 0)):
+                continue  # noise-free channels predicted exactly: nothing to show on a log axis
+            ax.plot(n_trajectories[order], values, styles.get(model, ":"), marker="o",
+                    color=colours(j % 10), label=f"{name} ({MODEL_LABELS.get(model, model)})")
+    ax.set_xlabel("training trajectories N")
+    ax.set_ylabel("one-step MSE vs true next state")
+    ax.set_yscale("log")
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize="x-small", ncol=2)
+    ax.set_title(title or "Model error per state variable")
+    fig.tight_layout()
+    return fig
+
+
+def model_errors(runs):
+    """(N (K,), {model: MSE (K, n)}, state names) of loaded runs of one domain.
+
+    Each run contributes the mean over its updates of ``mse_<name>`` at N = its ``trajectories``;
+    with ``accumulate`` each update is its own point, at N = n_train / horizon. Runs with the same
+    N and model are averaged.
+    """
+    domain_names = {run.config.domain for run in runs}
+    if len(domain_names) != 1:
+        raise ValueError(f"runs: expected runs of one domain, got {sorted(domain_names)}")
+    domain = domains.get(domain_names.pop())
+    columns = [f"mse_{name}" for name in domain.state_names]
+    points = {}
+    for run in runs:
+        missing = [c for c in columns if c not in run.metrics]
+        if missing:
+            raise RunDirectoryError(f"{run.path / METRICS}: missing column(s) {missing}")
+        mse = np.stack([run.metrics[c] for c in columns], axis=1)
+        rows = np.all(np.isfinite(mse), axis=1)
+        if not np.any(rows):
+            raise RunDirectoryError(f"{run.path / METRICS}: no update with model errors yet")
+        if getattr(run.config, "accumulate", False) and "n_train" in run.metrics:
+            horizon = run.config.horizon or domain.horizon
+            for n_train, error in zip(run.metrics["n_train"][rows], mse[rows]):
+                points.setdefault((run.config.model, round(n_train / horizon)), []).append(error)
+        else:
+            points.setdefault((run.config.model, run.config.trajectories), []).append(
+                mse[rows].mean(axis=0))
+    sizes = np.array(sorted({n for _, n in points}), dtype=np.float64)
+    errors = {}
+    for model in sorted({m for m, _ in points}):
+        errors[model] = np.array([
+            np.mean(points[(model, int(n))], axis=0) if (model, int(n)) in points
+            else np.full(len(columns), np.nan) for n in sizes])
+    return sizes, errors, domain.state_names
+
+
+def model_error_figure(runs):
+    """Fig. 3a from loaded runs of one domain."""
+    sizes, errors, names = model_errors(runs)
+    domain = runs[0].config.domain
+    return model_error_from_arrays(sizes, errors, names, title=f"{domain}: one-step model error")
+
+
+# -- Fig. 4: trajectories over the noise field ---------------------------------------------------
+
+
+def noise_sd(r, alpha_a=ALPHA_A, alpha_x=ALPHA_X):
+    """sigma(r) = alpha_a exp(alpha_x r^2) [m] (Sec. 3.1); r: (...,) [m] -> (...,)."""
+    r = np.asarray(r, dtype=np.float64)
+    return alpha_a * np.exp(alpha_x * r * r)
+
+
+def simulate_paths(domain_name, policies, seed=0):
+    """True and measured x-y paths of each policy from the task's fixed start, one episode each.
+
+    policies: {label: policy}. Returns {label: (true (T + 1, 2), measured (T + 1, 2))}; every
+    policy sees the same noise stream (environment seed `seed`).
+    """
+    import envs
+
+    domain = domains.get(domain_name)
+    paths = {}
+    for label, policy in policies.items():
+        env = envs.load(domain.name, "navigate", task_kwargs={"random": int(seed)})
+        timestep = env.reset()
+        true, measured = [env.physics.position()[:2]], [timestep.observation["usbl"][:2]]
+        while not timestep.last():
+            timestep = env.step(policy(domain.observe(timestep.observation)))
+            true.append(env.physics.position()[:2])
+            measured.append(timestep.observation["usbl"][:2])
+        paths[label] = (np.array(true), np.array(measured))
+    return paths
+
+
+def trajectories_figure(domain_name, policies, seed=0, show_measurements=True, title=None):
+    """Fig. 4: x-y paths of `policies` ({label: policy}) over sigma(r), goal and beacon marked.
+
+    The background is the USBL noise standard deviation sigma(r) on a grid covering the paths,
+    the goal and the beacon (at the origin); the measured positions of the last policy are
+    drawn as dots when `show_measurements`.
+    """
+    if not policies:
+        raise ValueError("policies: expected at least one {label: policy}")
+    domain = domains.get(domain_name)
+    paths = simulate_paths(domain_name, policies, seed)
+    goal = np.asarray(domain.goal[:2], dtype=np.float64)
+    points = np.vstack([goal[None], np.zeros((1, 2))] +
+                       [np.vstack(p) for p in paths.values()])
+    low, high = points.min(axis=0), points.max(axis=0)
+    margin = 0.08 * np.max(high - low) + 5.0
+    # A diverging path leaves the view rather than shrinking the arena to a dot.
+    low = np.maximum(low - margin, VIEW_LIMITS[0])
+    high = np.minimum(high + margin, VIEW_LIMITS[1])
+    xs, ys = np.linspace(low[0], high[0], 200), np.linspace(low[1], high[1], 200)
+    gx, gy = np.meshgrid(xs, ys)
+    fig, ax = plt.subplots(figsize=(6.2, 5.2))
+    sigma = noise_sd(np.hypot(gx, gy))
+    field = ax.pcolormesh(gx, gy, sigma, cmap="Greys", shading="auto",
+                          norm=matplotlib.colors.LogNorm(vmin=sigma.min(), vmax=sigma.max()))
+    fig.colorbar(field, ax=ax, label="USBL noise s.d. σ(r) [m] (log scale)")
+    colours = plt.get_cmap("viridis")(np.linspace(0.0, 0.9, len(paths)))
+    for colour, (label, (true, measured)) in zip(colours, paths.items()):
+        ax.plot(true[:, 0], true[:, 1], color=colour, linewidth=2, label=label)
+        ax.plot(true[0, 0], true[0, 1], "o", color=colour, markersize=4)
+    if show_measurements:
+        _, measured = list(paths.values())[-1]
+        ax.plot(measured[:, 0], measured[:, 1], ".", color="tab:red", markersize=4, alpha=0.7,
+                label=f"USBL measurements ({list(paths)[-1]})")
+    ax.plot(*goal, marker="*", color="tab:green", markersize=16, markeredgecolor="k",
+            linestyle="none", label="goal")
+    ax.plot(0.0, 0.0, marker="^", color="gold", markersize=12, markeredgecolor="k",
+            linestyle="none", label="beacon")
+    ax.set_xlim(low[0], high[0])
+    ax.set_ylim(low[1], high[1])
+    ax.set_aspect("equal")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.legend(loc="upper left", fontsize="small", framealpha=0.9)
+    ax.set_title(title or f"{domain_name}: true paths over the noise field")
+    fig.tight_layout()
+    return fig
+
+
+def run_policies(path, snapshots=4):
+    """{label: policy} of run `path`: the initial and final policies, and `snapshots` evenly
+    spaced updates in between when the run keeps ``policies.npz`` (``params`` (U + 1, d))."""
+    path = pathlib.Path(path)
+    config = read_config(path)
+    domain = domains.get(config.domain)
+    final = read_policy(path)
+    file = path / POLICIES
+    if file.is_file():
+        try:
+            with np.load(file) as data:
+                params = np.asarray(data["params"], dtype=np.float64)
+        except (OSError, ValueError, KeyError) as error:
+            raise RunDirectoryError(f"{file}: not a policy history ({error})") from error
+        if params.ndim != 2 or params.shape[1] != final.n_params:
+            raise RunDirectoryError(
+                f"{file}: params: expected shape (U + 1, {final.n_params}), got {params.shape}")
+        rows = np.unique(np.linspace(0, len(params) - 1, snapshots + 2).round().astype(int))
+        return {("initial" if i == 0 else f"update {i}"): final.with_params(params[i])
+                for i in rows}
+    updates = len(load_metrics(path)["update"]) - 1
+    return {"initial": domain.make_policy(), f"update {updates} (final)": final}

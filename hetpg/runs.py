@@ -1,0 +1,190 @@
+"""Run directories: config, metrics, policy, per-update transition logs and a resumable checkpoint.
+
+    <run>/config.json              every setting (hetpg.pg.Config), written once
+    <run>/metrics.csv              one row per update (row 0: the initial policy)
+    <run>/policy.npz               the latest policy: ``params`` and its ``spec`` (JSON)
+    <run>/policies.npz             ``params`` (updates + 1, d): row i after update i, row 0 initial
+    <run>/checkpoint.pkl           trainer state after the last completed update
+    <run>/transitions/update-NNNN.npz   the true-environment transitions of update NNNN
+
+Every file is written atomically (hetpg.data.write_atomic). The checkpoint is written after the
+update's transitions, so a run killed at any point resumes at the first update whose checkpoint
+is missing and re-creates exactly the files that update writes: nothing logged is lost and the
+resumed run ends with the numbers of an uninterrupted one.
+"""
+
+import csv
+import dataclasses
+import io
+import json
+import pathlib
+import pickle
+
+import numpy as np
+
+from hetpg.data import write_atomic, write_json
+from hetpg.pg import Config, Trainer
+from hetpg.policy import policy_from_dict
+
+CONFIG = "config.json"
+METRICS = "metrics.csv"
+POLICY = "policy.npz"
+POLICIES = "policies.npz"
+CHECKPOINT = "checkpoint.pkl"
+TRANSITIONS = "transitions"
+_CHECKPOINT_VERSION = 1
+
+
+class RunDirectoryError(ValueError):
+    """A directory that is not a run, or a run that does not match what was asked."""
+
+
+def is_run(path):
+    return (pathlib.Path(path) / CONFIG).is_file()
+
+
+def read_config(path):
+    path = pathlib.Path(path)
+    if not is_run(path):
+        raise RunDirectoryError(f"{path} is not a hetpg run directory (no {CONFIG})")
+    try:
+        values = json.loads((path / CONFIG).read_text())
+        return Config(**values)
+    except (json.JSONDecodeError, TypeError) as error:
+        raise RunDirectoryError(f"{path / CONFIG} is not a valid run config: {error}") from error
+
+
+def read_metrics(path):
+    """The metrics rows of run `path` as a dict of float arrays."""
+    path = pathlib.Path(path) / METRICS
+    if not path.is_file():
+        raise RunDirectoryError(f"{path.parent} has no {METRICS}")
+    with open(path, newline="") as f:
+        rows = list(csv.DictReader(f))
+    if not rows:
+        raise RunDirectoryError(f"{path} holds no rows")
+    flags = {"True": 1.0, "False": 0.0}
+    columns = {}
+    for c in rows[0]:
+        values = []
+        for i, r in enumerate(rows):
+            text = r.get(c)
+            try:
+                values.append(np.nan if text in ("", None) else flags[text] if text in flags else float(text))
+            except ValueError:
+                raise RunDirectoryError(f"{path}: row {i}, column {c!r}: not a number: {text!r}")
+        columns[c] = np.array(values)
+    return columns
+
+
+def read_policy(path):
+    """The policy saved in run `path` (or a policy.npz file)."""
+    path = pathlib.Path(path)
+    file = path / POLICY if path.is_dir() else path
+    if not file.is_file():
+        raise RunDirectoryError(f"{path} has no {POLICY}")
+    with np.load(file) as data:
+        spec = json.loads(str(data["spec"]))
+    return policy_from_dict(spec)
+
+
+def read_policy_history(path):
+    """Parameters (updates + 1, d) of run `path` after every update (row 0: the initial)."""
+    file = pathlib.Path(path) / POLICIES
+    if not file.is_file():
+        raise RunDirectoryError(f"{path} has no {POLICIES}")
+    with np.load(file) as data:
+        return data["params"].copy()
+
+
+def write_policy(path, policy):
+    spec = json.dumps(policy.to_dict())
+    write_atomic(pathlib.Path(path) / POLICY,
+                 lambda f: np.savez(f, params=policy.params, spec=np.array(spec)))
+
+
+def _write_metrics(path, rows):
+    columns = list(dict.fromkeys(key for row in rows for key in row))
+    buffer = io.StringIO()
+    writer = csv.DictWriter(buffer, fieldnames=columns, lineterminator="\n")
+    writer.writeheader()
+    writer.writerows(rows)
+    write_atomic(pathlib.Path(path) / METRICS, lambda f: f.write(buffer.getvalue().encode()))
+
+
+class Run:
+    """A training run bound to its directory."""
+
+    def __init__(self, path, trainer, rows, history):
+        self.path = pathlib.Path(path)
+        self.trainer = trainer
+        self.rows = rows
+        self.history = history  # policy parameters after each update, row 0 the initial
+
+    @classmethod
+    def create(cls, path, config):
+        """A new run in `path`, which must not already hold a run."""
+        path = pathlib.Path(path)
+        if is_run(path):
+            raise RunDirectoryError(f"{path} already holds a run; pass --resume to continue it")
+        if path.exists() and any(path.iterdir()):
+            raise RunDirectoryError(f"{path} exists and is not empty; choose a new directory")
+        trainer = Trainer(config)
+        path.mkdir(parents=True, exist_ok=True)
+        write_json(path / CONFIG, dataclasses.asdict(trainer.config))
+        run = cls(path, trainer, [trainer.initial_row()], [trainer.policy.params])
+        run._save()
+        return run
+
+    @classmethod
+    def resume(cls, path, overrides=None):
+        """Continues the run in `path`; `overrides` (explicit settings) must agree with it."""
+        path = pathlib.Path(path)
+        config = read_config(path).resolved()
+        for key, value in (overrides or {}).items():
+            if key == "updates":
+                continue  # a resumed run may be extended
+            if getattr(config, key) != value:
+                raise RunDirectoryError(
+                    f"{path}: --{key.replace('_', '-')} {value} contradicts the run's "
+                    f"config.json ({key} = {getattr(config, key)!r})")
+        checkpoint = path / CHECKPOINT
+        if not checkpoint.is_file():
+            raise RunDirectoryError(f"{path} has a config but no {CHECKPOINT}: not resumable")
+        with open(checkpoint, "rb") as f:
+            state = pickle.load(f)
+        if state.get("version") != _CHECKPOINT_VERSION:
+            raise RunDirectoryError(f"{checkpoint}: unknown checkpoint version")
+        if state["config"] != dataclasses.asdict(config):
+            raise RunDirectoryError(f"{path}: config.json does not match the checkpoint's config")
+        if overrides and "updates" in overrides and overrides["updates"] != config.updates:
+            config = dataclasses.replace(config, updates=overrides["updates"])
+            write_json(path / CONFIG, dataclasses.asdict(config))
+        trainer = Trainer(config)
+        trainer.policy = trainer.policy.with_params(state["params"])
+        trainer.model, trainer.data, trainer.update = state["model"], state["data"], state["update"]
+        return cls(path, trainer, state["rows"], state["history"])
+
+    @property
+    def done(self):
+        return self.trainer.update >= self.trainer.config.updates
+
+    def step(self):
+        """One update; all its files written before it returns."""
+        row, transitions = self.trainer.step()
+        transitions.save(self.path / TRANSITIONS / f"update-{self.trainer.update:04d}.npz")
+        self.rows.append(row)
+        self.history.append(self.trainer.policy.params)
+        self._save()
+        return row
+
+    def _save(self):
+        trainer = self.trainer
+        state = dict(version=_CHECKPOINT_VERSION, config=dataclasses.asdict(trainer.config),
+                     update=trainer.update, params=trainer.policy.params, model=trainer.model,
+                     data=trainer.data, rows=self.rows, history=self.history)
+        write_atomic(self.path / CHECKPOINT, lambda f: pickle.dump(state, f))
+        _write_metrics(self.path, self.rows)
+        write_policy(self.path, trainer.policy)
+        history = np.array(self.history)
+        write_atomic(self.path / POLICIES, lambda f: np.savez(f, params=history))

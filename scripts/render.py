@@ -1,0 +1,109 @@
+"""Renders a policy's episodes in the true environment to a video (offscreen, EGL by default).
+
+    python scripts/render.py --run runs/usv-het-n10-s0 --out usv.mp4   # the run's final policy
+    python scripts/render.py --domain auv --out auv.mp4                 # the default initial policy
+    python scripts/render.py --domain usv --out usv.gif --camera overhead --episodes 3
+    python scripts/render.py --domain point --out frames/               # a folder of PNG frames
+
+One frame per control step (physics substeps in between), so at --fps 10 the point robot and
+the USV (Delta = 0.5 s) play 5x faster than real time and the AUV (Delta = 0.2 s) 2x. The video
+shows the trail of true positions, the USBL measurements (magenta; the latest three larger) and
+a magenta circle of radius sigma(r), the noise standard deviation at the robot (hetpg/render.py).
+MUJOCO_GL defaults to egl; set MUJOCO_GL=osmesa for the software fallback.
+"""
+
+import argparse
+import os
+import pathlib
+import sys
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+try:
+    from hetpg import domains, render
+    from hetpg.runs import RunDirectoryError, read_config, read_policy
+except (ImportError, RuntimeError, OSError) as _error:
+    # mujoco refuses an unknown MUJOCO_GL, and dm_control an unusable EGL, when first imported.
+    if "GL" not in str(_error):
+        raise
+    sys.exit(f"render.py: error: no OpenGL backend for MUJOCO_GL="
+             f"{os.environ.get('MUJOCO_GL')!r}: {_error}\nOn a machine without a GPU or display "
+             "use MUJOCO_GL=egl (Mesa's llvmpipe); if EGL is unavailable, use the software "
+             "fallback: apt-get install libosmesa6 and run with MUJOCO_GL=osmesa.")
+
+
+def _positive_int(text):
+    value = int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text}")
+    return value
+
+
+def _positive_float(text):
+    value = float(text)
+    if not 0 < value < float("inf"):
+        raise argparse.ArgumentTypeError(f"expected a finite number > 0, got {text}")
+    return value
+
+
+def parser():
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0],
+                                formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("--run", type=pathlib.Path, default=None,
+                   help="run directory: render its final policy (policy.npz)")
+    p.add_argument("--domain", choices=sorted(domains.DOMAINS), default=None,
+                   help="domain (with no --run: its default initial policy)")
+    p.add_argument("--out", required=True,
+                   help="output: .mp4 (H.264), .gif, or a folder (no suffix / trailing /) of PNGs")
+    p.add_argument("--camera", default=render.DEFAULT_CAMERA, help="model camera name")
+    p.add_argument("--width", type=_positive_int, default=640)
+    p.add_argument("--height", type=_positive_int, default=480)
+    p.add_argument("--fps", type=_positive_float, default=render.DEFAULT_FPS,
+                   help="video frame rate (one frame per control step)")
+    p.add_argument("--episodes", type=_positive_int, default=1, help="episodes back to back")
+    p.add_argument("--seed", type=int, default=0, help="environment (USBL noise) seed")
+    p.add_argument("--steps", type=_positive_int, default=None,
+                   help="control steps per episode (default: the run's or the task's horizon)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    return p
+
+
+def policy_to_render(args, p):
+    """(domain name, policy, horizon) from --run and/or --domain; argparse errors otherwise."""
+    if args.run is None and args.domain is None:
+        p.error("give --run RUN_DIR (its final policy) or --domain NAME (its initial policy)")
+    if args.run is None:
+        domain = domains.get(args.domain)
+        return domain.name, domain.make_policy(), None
+    try:
+        config = read_config(args.run)
+        policy = read_policy(args.run)
+    except (RunDirectoryError, ValueError, OSError, KeyError) as error:
+        p.error(f"--run {args.run}: {error}")
+    if args.domain is not None and args.domain != config.domain:
+        p.error(f"--domain {args.domain} contradicts the run's domain {config.domain!r} "
+                f"({args.run}/config.json)")
+    return config.domain, policy, config.horizon
+
+
+def main(argv=None):
+    p = parser()
+    args = p.parse_args(argv)
+    domain, policy, horizon = policy_to_render(args, p)
+    try:
+        result = render.render_video(
+            domain, policy, args.out, episodes=args.episodes, seed=args.seed, width=args.width,
+            height=args.height, fps=args.fps, camera=args.camera, steps=args.steps or horizon,
+            progress=not args.no_progress)
+    except render.RenderBackendError as error:
+        p.exit(2, f"{p.prog}: error: {error}\n")
+    except ValueError as error:
+        p.error(str(error))
+    returns = ", ".join(f"{r:.1f}" for r in result.returns)
+    print(f"{result.path}: {result.frames} frames {result.width}x{result.height} at "
+          f"{result.fps:g} fps ({result.format}); true return per episode: {returns}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

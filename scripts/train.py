@@ -1,0 +1,111 @@
+"""Learns a policy for a suite task with the heteroscedastic or the standard GP model (Alg. 2).
+
+    python scripts/train.py --domain usv --model het --trajectories 10 --updates 200 --seed 0 \
+        --out runs/usv-het-n10-s0
+    python scripts/train.py --out runs/usv-het-n10-s0 --resume      # continue a killed run
+
+Unset settings take the domain's defaults (hetpg/domains.py); every value used is written to
+<out>/config.json. The run directory layout is described in hetpg/runs.py.
+"""
+
+import os
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # see tests/conftest.py: 2 threads thrash here
+
+import argparse  # noqa: E402
+import dataclasses  # noqa: E402
+import pathlib
+import sys
+
+from tqdm import tqdm  # noqa: E402
+
+from hetpg import domains  # noqa: E402
+from hetpg.pg import MODELS, SCHEDULES, Config  # noqa: E402
+from hetpg.rollout import MODES  # noqa: E402
+from hetpg.runs import Run, RunDirectoryError  # noqa: E402
+
+
+def _positive_int(text):
+    value = int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text}")
+    return value
+
+
+def _positive_float(text):
+    value = float(text)
+    if not value > 0 or value == float("inf"):
+        raise argparse.ArgumentTypeError(f"expected a finite number > 0, got {text}")
+    return value
+
+
+def _flag(text):
+    if text.lower() in ("1", "true", "yes"):
+        return True
+    if text.lower() in ("0", "false", "no"):
+        return False
+    raise argparse.ArgumentTypeError(f"expected true or false, got {text}")
+
+
+def parser():
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0],
+                                formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    # Every setting defaults to None so that we know which ones were given (for --resume).
+    p.add_argument("--out", type=pathlib.Path, required=True, help="run directory")
+    p.add_argument("--resume", action="store_true", help="continue the run in --out")
+    p.add_argument("--domain", choices=sorted(domains.DOMAINS), default=None, help="(usv)")
+    p.add_argument("--model", choices=MODELS, default=None, help="het or gp (het)")
+    p.add_argument("--trajectories", type=_positive_int, default=None, help="N per update")
+    p.add_argument("--updates", type=_positive_int, default=None, help="U")
+    p.add_argument("--seed", type=int, default=None, help="(0)")
+    p.add_argument("--beta", type=_positive_float, default=None, help="learning rate")
+    p.add_argument("--max-step", type=_positive_float, default=None,
+                   help="largest L2 parameter change per update")
+    p.add_argument("--schedule", choices=SCHEDULES, default=None, help="(fixed)")
+    p.add_argument("--schedule-decay", type=_positive_float, default=None)
+    p.add_argument("--dtheta", type=_positive_float, default=None, help="perturbation of Alg. 3")
+    p.add_argument("--gamma", type=float, default=None, help="discount (1)")
+    p.add_argument("--horizon", type=_positive_int, default=None, help="T (the task's)")
+    p.add_argument("--rollout", choices=MODES, default=None, help="mean or sample (mean)")
+    p.add_argument("--particles", type=_positive_int, default=None, help="sample-mode draws")
+    p.add_argument("--target", choices=("delta", "absolute"), default=None, help="(delta)")
+    p.add_argument("--accumulate", type=_flag, default=None, help="keep D_f across updates")
+    p.add_argument("--n-samples", type=_positive_int, default=None, help="M of Alg. 1 (100)")
+    p.add_argument("--tol", type=_positive_float, default=None, help="EM tolerance (1e-4)")
+    p.add_argument("--max-iter", type=_positive_int, default=None, help="EM cap per update (10)")
+    p.add_argument("--h-optimize", choices=("first", "every"), default=None,
+                   help="re-maximise the h-process evidence in the first or every E step")
+    p.add_argument("--heldout-episodes", type=_positive_int, default=None)
+    return p
+
+
+def main(argv=None):
+    p = parser()
+    args = p.parse_args(argv)
+    given = {f.name: getattr(args, f.name) for f in dataclasses.fields(Config)
+             if getattr(args, f.name, None) is not None}
+    try:
+        if args.resume:
+            run = Run.resume(args.out, given)
+        else:
+            run = Run.create(args.out, Config(**given))
+    except (RunDirectoryError, ValueError) as error:
+        p.error(str(error))
+    cfg = run.trainer.config
+    bar = tqdm(total=cfg.updates, initial=run.trainer.update, unit="update",
+               desc=f"{cfg.domain}/{cfg.model} N={cfg.trajectories}")
+    bar.set_postfix(true_return=f"{run.rows[-1]['true_return']:.0f}")
+    while not run.done:
+        row = run.step()
+        bar.update(1)
+        bar.set_postfix(true_return=f"{row['true_return']:.0f}", fit=f"{row['fit_time']:.2f}s",
+                        em=row["em_iterations"])
+    bar.close()
+    first, last = run.rows[0]["true_return"], run.rows[-1]["true_return"]
+    print(f"{run.path}: true return {first:.1f} (initial) -> {last:.1f} after "
+          f"{run.trainer.update} updates")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,132 @@
+"""Figures from tiny run directories written in the documented format (hetpg/runs.py)."""
+
+import csv
+import dataclasses
+import subprocess
+import sys
+import pathlib
+
+import imageio.v2 as imageio
+import numpy as np
+import pytest
+
+from hetpg import domains, plot
+from hetpg.data import write_json
+from hetpg.pg import Config
+from hetpg.runs import RunDirectoryError, write_policy
+
+SCRIPT = pathlib.Path(__file__).resolve().parent.parent / "scripts" / "plot.py"
+UPDATES = 3
+
+
+def make_run(path, model="het", seed=0, trajectories=2, domain="point", history=True):
+    """A run directory as hetpg.runs writes it, with made-up numbers (no training)."""
+    rng = np.random.default_rng([seed, trajectories, len(model)])
+    config = Config(domain=domain, model=model, trajectories=trajectories, updates=UPDATES,
+                    seed=seed).resolved()
+    write_json(path / "config.json", dataclasses.asdict(config))
+    names = domains.get(domain).state_names
+    rows = [dict(update=0, true_return=-14400.0)]
+    for i in range(1, UPDATES + 1):
+        row = dict(update=i, true_return=-14400.0 + 3000 * i + rng.normal(0, 300),
+                   model_return=-12000.0, grad_norm=1.0, em_converged=True, model_mse=1.0,
+                   n_train=trajectories * 20)
+        row.update({f"mse_{n}": float(rng.uniform(1, 3) / trajectories) for n in names})
+        rows.append(row)
+    columns = list(dict.fromkeys(k for r in rows for k in r))
+    with open(path / "metrics.csv", "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=columns, lineterminator="\n")
+        writer.writeheader()
+        writer.writerows(rows)
+    initial = domains.get(domain).make_policy()
+    params = np.array([initial.params - 0.05 * i for i in range(UPDATES + 1)])
+    write_policy(path, initial.with_params(params[-1]))
+    if history:
+        np.savez(path / plot.POLICIES, params=params)
+    return path
+
+
+@pytest.fixture
+def runs(tmp_path):
+    made = []
+    for model in ("het", "gp"):
+        for n in (2, 4):
+            for seed in (0, 1):
+                made.append(make_run(tmp_path / f"point-{model}-n{n}-s{seed}", model, seed, n))
+    return made
+
+
+def _check_png(path):
+    image = imageio.imread(path)
+    assert image.ndim == 3 and image.shape[0] > 200 and image.shape[1] > 200
+    # Not a blank canvas: a figure has many distinct colours.
+    assert len(np.unique(image.reshape(-1, image.shape[-1]), axis=0)) > 20
+
+
+def test_learning_curves_one_panel_per_n_and_pdf(runs, tmp_path):
+    panels = plot.learning_curve_panels(plot.load_runs(runs))
+    assert sorted(panels) == [("point", 2), ("point", 4)]
+    assert panels[("point", 2)]["het"].shape == (2, UPDATES + 1)  # 2 seeds, U + 1 points
+    fig = plot.learning_curves_figure(plot.load_runs(runs))
+    assert len(fig.axes) == 2
+    labels = [line.get_label() for line in fig.axes[0].lines]
+    assert any("heteroscedastic" in lab for lab in labels) and any("standard" in lab for lab in labels)
+    written = plot.save_figure(fig, tmp_path / "fig2.png", pdf=True)
+    _check_png(written[0])
+    assert written[1].read_bytes().startswith(b"%PDF")
+
+
+def test_mean_and_band_match_numpy():
+    returns = np.array([[0.0, 1.0, 2.0], [2.0, 3.0, 6.0]])
+    fig = plot.learning_curves_from_arrays({("usv", 10): {"het": returns}})
+    (line,) = fig.axes[0].lines
+    np.testing.assert_allclose(line.get_ydata(), [1.0, 2.0, 4.0])
+    band = fig.axes[0].collections[0].get_paths()[0].vertices[:, 1]
+    np.testing.assert_allclose([band.min(), band.max()], [0.0, 6.0])  # mean +- std: 1-1, 4+2
+
+
+def test_model_error_and_trajectories(runs, tmp_path):
+    sizes, errors, names = plot.model_errors(plot.load_runs(runs))
+    np.testing.assert_array_equal(sizes, [2, 4])
+    assert errors["het"].shape == (2, 4) and names == ("x", "x_dot", "y", "y_dot")
+    _check_png(plot.save_figure(plot.model_error_figure(plot.load_runs(runs)),
+                                tmp_path / "fig3a.png")[0])
+
+    policies = plot.run_policies(runs[0], snapshots=1)
+    assert list(policies)[0] == "initial" and len(policies) == 3  # 0, a middle update, U
+    _check_png(plot.save_figure(plot.trajectories_figure("point", policies),
+                                tmp_path / "fig4.png")[0])
+    without = make_run(tmp_path / "no-history", history=False)
+    assert list(plot.run_policies(without)) == ["initial", f"update {UPDATES} (final)"]
+
+
+def test_paths_start_at_the_task_start():
+    paths = plot.simulate_paths("point", {"initial": domains.get("point").make_policy()})
+    true, measured = paths["initial"]
+    assert true.shape == (domains.get("point").horizon + 1, 2)
+    np.testing.assert_allclose(true[0], [40.0, 40.0])
+    assert not np.allclose(measured, true)  # USBL noise
+
+
+def test_missing_and_malformed_runs_name_the_path(tmp_path):
+    with pytest.raises(RunDirectoryError, match="nowhere"):
+        plot.load_run(tmp_path / "nowhere")
+    run = make_run(tmp_path / "broken")
+    (run / "metrics.csv").write_text("update,true_return\n0,-1\n1,oops\n")
+    with pytest.raises(RunDirectoryError, match=r"broken.*metrics\.csv.*'oops'"):
+        plot.load_run(run)
+    (run / "metrics.csv").write_text("update,other\n0,1\n")
+    with pytest.raises(RunDirectoryError, match="true_return"):
+        plot.load_run(run)
+    (run / "config.json").write_text("{not json")
+    with pytest.raises(RunDirectoryError, match="config.json"):
+        plot.load_run(run)
+
+
+def test_script_errors_without_traceback(tmp_path):
+    result = subprocess.run(
+        [sys.executable, str(SCRIPT), "curves", str(tmp_path / "nowhere"), "--out",
+         str(tmp_path / "x.png")], capture_output=True, text=True)
+    assert result.returncode == 2
+    assert "nowhere" in result.stderr and "Traceback" not in result.stderr
+    assert not (tmp_path / "x.png").exists()

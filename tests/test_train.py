@@ -1,0 +1,134 @@
+"""The HPG loop end to end: improvement, resumption, run-directory checks, the script's CLI."""
+
+import json
+import pathlib
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from hetpg import runs
+from hetpg.data import Transitions
+from hetpg.pg import Config, Trainer
+
+SCRIPT = pathlib.Path(__file__).resolve().parent.parent / "scripts" / "train.py"
+TINY = dict(domain="point", trajectories=3, updates=3, seed=4, n_samples=20, max_iter=3)
+
+
+def _without_times(rows):
+    """Metrics rows without the wall-clock columns, which no rerun repeats."""
+    return [{k: v for k, v in row.items() if not k.endswith("_time")} for row in rows]
+
+
+def _finish(run):
+    while not run.done:
+        run.step()
+    return run
+
+
+def test_resumed_run_equals_uninterrupted(tmp_path):
+    whole = _finish(runs.Run.create(tmp_path / "whole", Config(**TINY)))
+
+    killed = runs.Run.create(tmp_path / "killed", Config(**TINY))
+    killed.step()
+    # An interrupted second update: its transitions were written, its checkpoint was not.
+    row, transitions = killed.trainer.step()
+    transitions.save(tmp_path / "killed" / "transitions" / "update-0002.npz")
+    del killed
+    resumed = _finish(runs.Run.resume(tmp_path / "killed"))
+
+    assert _without_times(resumed.rows) == _without_times(whole.rows)
+    np.testing.assert_array_equal(resumed.trainer.policy.params, whole.trainer.policy.params)
+    np.testing.assert_array_equal(runs.read_policy_history(tmp_path / "killed"),
+                                  runs.read_policy_history(tmp_path / "whole"))
+    for update in (1, 2, 3):
+        name = f"transitions/update-{update:04d}.npz"
+        a, b = Transitions.load(tmp_path / "killed" / name), Transitions.load(tmp_path / "whole" / name)
+        np.testing.assert_array_equal(a.states, b.states)
+        np.testing.assert_array_equal(a.next_states, b.next_states)
+    killed_metrics = runs.read_metrics(tmp_path / "killed")
+    whole_metrics = runs.read_metrics(tmp_path / "whole")
+    for column in whole_metrics:
+        if not column.endswith("_time"):
+            np.testing.assert_array_equal(killed_metrics[column], whole_metrics[column])
+
+
+def test_run_directory_contents(tmp_path):
+    run = _finish(runs.Run.create(tmp_path / "run", Config(**TINY)))
+    config = json.loads((tmp_path / "run" / "config.json").read_text())
+    assert config["domain"] == "point" and config["trajectories"] == 3
+    metrics = runs.read_metrics(tmp_path / "run")
+    np.testing.assert_array_equal(metrics["update"], [0, 1, 2, 3])
+    for column in ("true_return", "model_return", "grad_norm", "fit_time", "em_iterations",
+                   "model_mse", "mse_x", "mse_y_dot"):
+        assert column in metrics
+    assert np.all(np.isfinite(metrics["true_return"]))
+    log = Transitions.load(tmp_path / "run" / "transitions" / "update-0003.npz")
+    assert len(log) == 3 * 20 and log.n_episodes == 3
+    policy = runs.read_policy(tmp_path / "run")
+    np.testing.assert_array_equal(policy.params, run.trainer.policy.params)
+
+
+def test_bad_run_directories_are_refused(tmp_path):
+    with pytest.raises(runs.RunDirectoryError, match="not a hetpg run directory"):
+        runs.Run.resume(tmp_path)
+    (tmp_path / "junk").mkdir()
+    (tmp_path / "junk" / "notes.txt").write_text("hello")
+    with pytest.raises(runs.RunDirectoryError, match="not empty"):
+        runs.Run.create(tmp_path / "junk", Config(**TINY))
+    runs.Run.create(tmp_path / "run", Config(**TINY))
+    with pytest.raises(runs.RunDirectoryError, match="already holds a run"):
+        runs.Run.create(tmp_path / "run", Config(**TINY))
+    with pytest.raises(runs.RunDirectoryError, match="--model gp contradicts"):
+        runs.Run.resume(tmp_path / "run", {"model": "gp"})
+    (tmp_path / "run" / "config.json").write_text(json.dumps({**TINY, "seed": 5}))
+    with pytest.raises(runs.RunDirectoryError, match="does not match the checkpoint"):
+        runs.Run.resume(tmp_path / "run")
+    (tmp_path / "run" / "config.json").write_text("{not json")
+    with pytest.raises(runs.RunDirectoryError, match="not a valid run config"):
+        runs.Run.resume(tmp_path / "run")
+
+
+def test_config_validation_names_the_setting():
+    with pytest.raises(ValueError, match="trajectories"):
+        Config(domain="point", trajectories=0).resolved()
+    with pytest.raises(ValueError, match="model"):
+        Config(domain="point", model="mlp").resolved()
+    with pytest.raises(ValueError, match="domain"):
+        Config(domain="boat").resolved()
+    with pytest.raises(ValueError, match="particles"):
+        Config(domain="point", rollout="mean", particles=4).resolved()
+
+
+def test_script_rejects_bad_arguments_and_bad_directories(tmp_path):
+    def train(*args):
+        return subprocess.run([sys.executable, str(SCRIPT), *args], capture_output=True,
+                              text=True, timeout=120)
+
+    result = train("--out", str(tmp_path / "a"), "--trajectories", "0")
+    assert result.returncode == 2 and "--trajectories" in result.stderr
+    result = train("--out", str(tmp_path / "a"), "--domain", "boat")
+    assert result.returncode == 2 and "invalid choice" in result.stderr
+    result = train("--out", str(tmp_path), "--resume")
+    assert result.returncode == 2 and "not a hetpg run directory" in result.stderr
+    assert "Traceback" not in result.stderr
+
+
+@pytest.mark.slow
+def test_short_point_training_improves_the_true_return(tmp_path):
+    """Fixed seed 0, het model, N = 10, 15 updates: the true return improves on the initial one.
+
+    Measured: -6275 initially, -5027..-5894 over the last five updates (mean -5480). Other seeds
+    do not all improve (seed 1 degrades): see the policy-gradient issue's notes.
+    """
+    config = Config(domain="point", trajectories=10, updates=15, seed=0)
+    run = _finish(runs.Run.create(tmp_path / "run", config))
+    returns = np.array([row["true_return"] for row in run.rows])
+    assert returns[-5:].mean() > returns[0] + 0.08 * abs(returns[0])
+
+
+def test_trainer_uses_the_domain_defaults():
+    trainer = Trainer(Config(domain="usv"))
+    assert trainer.config.horizon == 40 and trainer.config.trajectories == 10
+    assert trainer.policy.n_params == 16
