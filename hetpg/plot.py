@@ -11,7 +11,6 @@ array-level functions (``learning_curves_from_arrays``, ``model_error_from_array
 Run-directory problems raise ``hetpg.runs.RunDirectoryError`` naming the path.
 """
 
-import csv
 import dataclasses
 import io
 import pathlib
@@ -27,9 +26,9 @@ import numpy as np  # noqa: E402
 
 from hetpg import domains  # noqa: E402
 from hetpg.data import write_atomic  # noqa: E402
-from hetpg.runs import METRICS, RunDirectoryError, read_config, read_policy  # noqa: E402
+from hetpg.runs import (  # noqa: E402
+    POLICIES, RunDirectoryError, read_config, read_metrics, read_policy)
 
-POLICIES = "policies.npz"  # optional: ``params`` (U + 1, d), row i = parameters after update i
 MODEL_LABELS = {"het": "heteroscedastic GP", "gp": "standard GP"}
 MODEL_COLOURS = {"het": "tab:red", "gp": "tab:blue"}
 # Sec. 3.1 noise constants (the models' hetpg.usbl config): sigma(r) = alpha_a exp(alpha_x r^2).
@@ -45,50 +44,12 @@ class RunData:
     metrics: dict  # column -> (rows,) float array
 
 
-def _number(text):
-    if text in ("", None):
-        return np.nan
-    if text in ("True", "False"):  # em_converged
-        return float(text == "True")
-    return float(text)
-
-
-def load_metrics(path):
-    """metrics.csv of run `path` as column -> (rows,) float arrays (blank -> NaN, bools -> 0/1).
-
-    Raises RunDirectoryError naming the file for a missing file, no rows, a missing ``update`` or
-    ``true_return`` column, or a value that is not a number.
-    """
-    file = pathlib.Path(path) / METRICS
-    if not file.is_file():
-        raise RunDirectoryError(f"{path} has no {METRICS}")
-    with open(file, newline="") as f:
-        rows = list(csv.DictReader(f))
-    if not rows:
-        raise RunDirectoryError(f"{file} holds no rows")
-    missing = [c for c in ("update", "true_return") if c not in rows[0]]
-    if missing:
-        raise RunDirectoryError(f"{file}: missing column(s) {missing}")
-    columns = {}
-    for column in rows[0]:
-        values = []
-        for i, row in enumerate(rows):
-            try:
-                values.append(_number(row[column]))
-            except (TypeError, ValueError):
-                raise RunDirectoryError(
-                    f"{file}: row {i + 1}, column {column!r}: {row[column]!r} is not a number"
-                ) from None
-        columns[column] = np.array(values)
-    return columns
-
-
 def load_run(path):
     """The config and metrics of run `path` (RunDirectoryError if it is not a run)."""
     path = pathlib.Path(path)
     if not path.is_dir():
         raise RunDirectoryError(f"{path}: no such run directory")
-    return RunData(path, read_config(path), load_metrics(path))
+    return RunData(path, read_config(path), read_metrics(path))
 
 
 def load_runs(paths):
@@ -362,5 +323,5 @@ def run_policies(path, snapshots=4):
         rows = np.unique(np.linspace(0, len(params) - 1, snapshots + 2).round().astype(int))
         return {("initial" if i == 0 else f"update {i}"): final.with_params(params[i])
                 for i in rows}
-    updates = len(load_metrics(path)["update"]) - 1
+    updates = len(read_metrics(path)["update"]) - 1
     return {"initial": domain.make_policy(), f"update {updates} (final)": final}

@@ -54,26 +54,41 @@ def read_config(path):
         raise RunDirectoryError(f"{path / CONFIG} is not a valid run config: {error}") from error
 
 
+def _number(text):
+    if text in ("", None):
+        return np.nan
+    if text in ("True", "False"):  # em_converged in runs written before it became 0/1
+        return float(text == "True")
+    return float(text)
+
+
 def read_metrics(path):
-    """The metrics rows of run `path` as a dict of float arrays."""
-    path = pathlib.Path(path) / METRICS
-    if not path.is_file():
-        raise RunDirectoryError(f"{path.parent} has no {METRICS}")
-    with open(path, newline="") as f:
+    """metrics.csv of run `path` as column -> (rows,) float arrays (blank -> NaN).
+
+    Raises RunDirectoryError naming the file for a missing file, no rows, a missing ``update``
+    or ``true_return`` column, or a value that is not a number.
+    """
+    file = pathlib.Path(path) / METRICS
+    if not file.is_file():
+        raise RunDirectoryError(f"{path} has no {METRICS}")
+    with open(file, newline="") as f:
         rows = list(csv.DictReader(f))
     if not rows:
-        raise RunDirectoryError(f"{path} holds no rows")
-    flags = {"True": 1.0, "False": 0.0}
+        raise RunDirectoryError(f"{file} holds no rows")
+    missing = [c for c in ("update", "true_return") if c not in rows[0]]
+    if missing:
+        raise RunDirectoryError(f"{file}: missing column(s) {missing}")
     columns = {}
-    for c in rows[0]:
+    for column in rows[0]:
         values = []
-        for i, r in enumerate(rows):
-            text = r.get(c)
+        for i, row in enumerate(rows):
             try:
-                values.append(np.nan if text in ("", None) else flags[text] if text in flags else float(text))
-            except ValueError:
-                raise RunDirectoryError(f"{path}: row {i}, column {c!r}: not a number: {text!r}")
-        columns[c] = np.array(values)
+                values.append(_number(row[column]))
+            except (TypeError, ValueError):
+                raise RunDirectoryError(
+                    f"{file}: row {i + 1}, column {column!r}: {row[column]!r} is not a number"
+                ) from None
+        columns[column] = np.array(values)
     return columns
 
 

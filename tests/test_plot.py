@@ -13,7 +13,7 @@ import pytest
 from hetpg import domains, plot
 from hetpg.data import write_json
 from hetpg.pg import Config
-from hetpg.runs import RunDirectoryError, write_policy
+from hetpg.runs import POLICIES, RunDirectoryError, write_policy
 
 SCRIPT = pathlib.Path(__file__).resolve().parent.parent / "scripts" / "plot.py"
 UPDATES = 3
@@ -42,7 +42,7 @@ def make_run(path, model="het", seed=0, trajectories=2, domain="point", history=
     params = np.array([initial.params - 0.05 * i for i in range(UPDATES + 1)])
     write_policy(path, initial.with_params(params[-1]))
     if history:
-        np.savez(path / plot.POLICIES, params=params)
+        np.savez(path / POLICIES, params=params)
     return path
 
 
