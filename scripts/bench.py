@@ -83,27 +83,32 @@ def bench_gp(args):
 
 
 def bench_hetgp(args):
-    """HeteroscedasticGP, 4 outputs: cold fit, then warm refit on a new draw of the same size."""
+    """HeteroscedasticGP, 4 outputs: cold fit, then warm refit on a new draw of the same size.
+
+    Both E-step settings: h_optimize="every" (theta_h re-maximised in every E step) and "first"
+    (only in a fit's first E step; the learner's setting).
+    """
     rows = []
     for n in ([100, 200] if args.quick else [200, 400, 800]):
         rng = np.random.default_rng(n)
         X, Y = _synthetic(rng, n)
         X2, Y2 = _synthetic(rng, n)
         _, t_gp = _timed(lambda: GP().fit(X2, Y2))
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", ConvergenceWarning)
-            cold, t_cold = _timed(
-                lambda: HeteroscedasticGP(seed=0, max_iter=args.het_max_iter).fit(X, Y))
-            warm, t_warm = _timed(lambda: HeteroscedasticGP(
-                seed=1, max_iter=args.het_max_iter).fit(X2, Y2, init=cold))
-        em_steps = int(warm.n_iter_per_output_.sum())  # M steps summed over outputs
-        rows.append([str(n), t_gp, t_cold, str(cold.n_iter_), t_warm, str(warm.n_iter_),
-                     str(warm.converged_), t_warm / em_steps, t_warm / t_gp,
-                     float(np.sum(warm.log_marginal_likelihood()))])
+        for mode in ("first", "every"):
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", ConvergenceWarning)
+                cold, t_cold = _timed(lambda: HeteroscedasticGP(
+                    seed=0, max_iter=args.het_max_iter, h_optimize=mode).fit(X, Y))
+                warm, t_warm = _timed(lambda: HeteroscedasticGP(
+                    seed=1, max_iter=args.het_max_iter, h_optimize=mode).fit(X2, Y2, init=cold))
+            em_steps = int(warm.n_iter_per_output_.sum())  # M steps summed over outputs
+            rows.append([str(n), mode, t_gp, t_cold, str(cold.n_iter_), t_warm,
+                         str(warm.n_iter_), str(warm.converged_), t_warm / em_steps,
+                         t_warm / t_gp, float(np.sum(warm.log_marginal_likelihood()))])
     _table(f"HeteroscedasticGP (d=5, m=4, tol=1e-4, max_iter={args.het_max_iter}): goal warm "
            "refit of n=800 < 2 s; reference = GP fit",
-           ["n", "GP s", "cold s", "cold EM it", "warm s", "warm EM it", "converged",
-            "s/EM step/output", "warm/GP", "warm lml sum"], rows)
+           ["n", "h_optimize", "GP s", "cold s", "cold EM it", "warm s", "warm EM it",
+            "converged", "s/EM step/output", "warm/GP", "warm lml sum"], rows)
 
 
 def bench_predict(args):
