@@ -76,10 +76,16 @@ class Navigate(common.Navigate):
 
     START = (40.0, 40.0, 0.0, 0.0)
     GOAL = (100.0, 100.0)
-    # (x, y, theta, theta_dot)
+    # (x, y, theta, theta_dot) of Alg. 2's uniform data starts: positions over the low-noise
+    # square [0, 60]^2 around the beacon (it holds the fixed start (40, 40)), as for the point
+    # robot (see envs/point.py: the model targets are differences of noisy USBL fixes, and far
+    # from the beacon the noise swamps them). Measured, het model, mean rollouts, N = 10, true
+    # return at updates 0/10/25/80: seed 0 -18037/-9931/-9844/-9906, seed 1
+    # -18037/-12491/-12106/-12113 (hand-tuned about -9090); with the old [0, 140]^2 box seed 0
+    # went -18037/-11452/-26280 (25 updates; seed 1 not measured).
     STATE_BOX = (
         (0.0, 0.0, -np.pi, -MAX_YAW_RATE),
-        (140.0, 140.0, np.pi, MAX_YAW_RATE),
+        (60.0, 60.0, np.pi, MAX_YAW_RATE),
     )
 
     def action_spec(self, physics):

@@ -14,7 +14,13 @@ Model states:
                                                    (unactuated and unexcited, models/auv.xml)
 
 Defaults (``Domain.defaults``) were chosen by short sweeps on the het model, seed 0, recorded in
-the closing notes of the policy-gradient issue and in README.md.
+the closing notes of the policy-gradient issue and in README.md. Point (re-measured on seeds 0
+and 1): beta, max_step, dtheta, N = 10, U = 200, gamma = 1 kept; the data-start box of
+envs/point.py narrowed to the low-noise [0, 60]^2 with +-10 m/s (the lever that made the model
+gradient agree with the true-dynamics gradient, see there); rollouts "sample" with 10 particles
+(hetpg.rollout has the mean/sample numbers). 200 updates, het: true return -6275 -> -2340
+(seed 0), -6280 -> -2007 (seed 1); a hand-tuned linear gain gets about -1770. ``sample_particles``
+is the particle count used when rollout is "sample" and particles is not given.
 """
 
 import dataclasses
@@ -121,7 +127,7 @@ DOMAINS = {
         true_state=lambda s: np.asarray(s, dtype=np.float64).copy(),
         make_policy=_point_policy,
         defaults=dict(beta=1e-6, max_step=0.01, dtheta=1e-3, trajectories=10, updates=200,
-                      gamma=1.0),
+                      gamma=1.0, rollout="sample", sample_particles=10),
     ),
     "usv": Domain(
         name="usv",

@@ -84,8 +84,11 @@ class Config:
     dtheta: float = None
     gamma: float = None
     horizon: int = None  # T; None: the task's
-    rollout: str = "mean"
-    particles: int = 1
+    # None: the domain's default ("sample" with 10 particles on point, "mean" elsewhere; see
+    # hetpg.domains). particles=None with an explicit rollout: 1 for "mean", else the domain's
+    # sample-mode particle count (10 when the domain names none).
+    rollout: str = None
+    particles: int = None
     target: str = "delta"
     accumulate: bool = False  # keep D_f across updates instead of Alg. 2 line 4's reset
     n_samples: int = 100  # M of Alg. 1
@@ -101,9 +104,15 @@ class Config:
         """A copy with the domain's defaults filled in and every value checked."""
         domain = domains_lib.get(self.domain)
         values = dataclasses.asdict(self)
+        given_particles = values.get("particles")
         for key, default in domain.defaults.items():
-            if values.get(key) is None:
+            if key in values and values[key] is None:
                 values[key] = default
+        if values["rollout"] is None:
+            values["rollout"] = "mean"
+        if given_particles is None:
+            values["particles"] = (1 if values["rollout"] == "mean"
+                                   else domain.defaults.get("sample_particles", 10))
         if values["horizon"] is None:
             values["horizon"] = domain.horizon
         config = Config(**values)

@@ -10,11 +10,17 @@ leave out so model and true returns compare directly).
 
 Modes:
   "mean"    propagate the predictive mean: deterministic, so the central differences of Alg. 3
-            see no Monte-Carlo noise at all (the default; see README for the measured comparison).
+            see no Monte-Carlo noise at all (the default of usv and auv).
   "sample"  draw x_{t+1} from the predictive distribution (noise included), with common random
             numbers: the same standard-normal draws for every parameter vector, so differences
             between perturbed policies are not swamped by sampling noise; averaged over
-            `particles` draws per start state.
+            `particles` draws per start state. The point default (10 particles): measured on
+            point, het model, N = 10, 200 updates, true return from the fixed start at updates
+            0/50/100/200: seed 0 sample -6275/-2775/-2312/-2340 vs mean -6275/-9104/-5690/-5245;
+            seed 1 sample -6280/-3863/-2491/-2007 vs mean -6280/-2284/-1882/-2041. Mean is
+            faster on the seed where its model gradient is right, but wanders on seed 0;
+            sample improves on both. (Why is not measured; a guess: sampled rollouts feel the
+            model's predictive variance, which grows away from the data.) Two seeds only.
 """
 
 import numpy as np

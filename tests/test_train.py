@@ -119,8 +119,10 @@ def test_script_rejects_bad_arguments_and_bad_directories(tmp_path):
 def test_short_point_training_improves_the_true_return(tmp_path):
     """Fixed seed 0, het model, N = 10, 15 updates: the true return improves on the initial one.
 
-    Measured: -6275 initially, -5027..-5894 over the last five updates (mean -5480). Other seeds
-    do not all improve (seed 1 degrades): see the policy-gradient issue's notes.
+    With the point defaults (sample rollouts, 10 particles; data starts from the [0, 60]^2,
+    +-10 m/s box of envs/point.py). Measured: -6275 initially, a dip to -16084 at update 3,
+    then -4104..-4683 over the last five updates (mean -4459; the bound is -5773). Seed 1 under
+    the same defaults: -6280 -> -4819 at update 25, -2007 at update 200.
     """
     config = Config(domain="point", trajectories=10, updates=15, seed=0)
     run = _finish(runs.Run.create(tmp_path / "run", config))
@@ -132,3 +134,13 @@ def test_trainer_uses_the_domain_defaults():
     trainer = Trainer(Config(domain="usv"))
     assert trainer.config.horizon == 40 and trainer.config.trajectories == 10
     assert trainer.policy.n_params == 16
+
+
+def test_rollout_defaults_per_domain():
+    point = Config(domain="point").resolved()
+    assert (point.rollout, point.particles) == ("sample", 10)
+    explicit = Config(domain="point", rollout="mean").resolved()
+    assert (explicit.rollout, explicit.particles) == ("mean", 1)
+    usv = Config(domain="usv").resolved()
+    assert (usv.rollout, usv.particles) == ("mean", 1)
+    assert Config(domain="usv", rollout="sample").resolved().particles == 10
