@@ -322,6 +322,10 @@ class _Posterior:
         self.log_length, self.log_signal, self.theta = log_length, log_signal, theta
         self._L_inv = None
 
+    def __getstate__(self):
+        # L^-1 is a cache (rebuilt on the next predict): keep checkpoints a third smaller.
+        return {**self.__dict__, "_L_inv": None}
+
     def predict(self, Xs_std, X_std):
         """Latent mean and variance at Xs_std: (k,), (k,) (standardised units)."""
         Ks = _cross_kernel(Xs_std, X_std, self.log_length, self.log_signal)

@@ -39,6 +39,7 @@ import numpy as np  # noqa: E402
 import envs  # noqa: E402
 from envs import common  # noqa: E402
 from hetpg import domains  # noqa: E402
+from hetpg.data import current_umask  # noqa: E402
 
 # Sec. 3.1 noise constants; the compiled model's hetpg.usbl config is read when available.
 ALPHA_A = 1.0  # [m]
@@ -414,8 +415,7 @@ class FrameWriter:
 
 def _make_readable(path):
     """mkstemp/mkdtemp create private (0600/0700) entries; give the output the umask's mode."""
-    umask = os.umask(0)
-    os.umask(umask)
+    umask = current_umask()
     if path.is_dir():
         for child in path.iterdir():
             os.chmod(child, 0o666 & ~umask)
