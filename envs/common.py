@@ -150,13 +150,20 @@ class Navigate(base.Task):
             state = self.random.uniform(low, high)
         self.set_state(physics, state)
         reseed_usbl(physics, self.random.randint(0, USBL_SEED_LIMIT, dtype=np.int64))
+        # The spec is fixed per model; building it every step cost a quarter of env.step.
+        self._action_spec = self.action_spec(physics)
         super().initialize_episode(physics)
 
     def set_state(self, physics, state):
         raise NotImplementedError
 
+    def checked_action(self, action, physics):
+        """`action` validated and clipped against the (cached) action spec."""
+        spec = getattr(self, "_action_spec", None) or self.action_spec(physics)
+        return check_action(action, spec)
+
     def before_step(self, action, physics):
-        physics.set_control(check_action(action, self.action_spec(physics)))
+        physics.set_control(self.checked_action(action, physics))
 
     def get_reward(self, physics):
         return float(navigate_reward(physics.position(), self.GOAL))

@@ -100,7 +100,7 @@ class Navigate(common.Navigate):
         ]
 
     def before_step(self, action, physics):
-        (omega,) = common.check_action(action, self.action_spec(physics))
+        (omega,) = self.checked_action(action, physics)
         physics.named.data.ctrl[["surge", "omega"]] = [1.0, omega]
 
     def get_observation(self, physics):

@@ -189,7 +189,8 @@ def bench_rollout(args):
     from hetpg.rollout import rollout_returns, rollout_returns_loop
 
     rows = []
-    for name in ("point", "usv", "auv"):
+    for name, mode, particles in (("point", "mean", 1), ("point", "sample", 10),
+                                  ("usv", "mean", 1), ("auv", "mean", 1)):
         domain = domains.get(name)
         policy = domain.make_policy()
         rng = np.random.default_rng(0)
@@ -203,15 +204,19 @@ def bench_rollout(args):
         params = policy.params + 1e-3 * rng.standard_normal((2 * d, d))  # Alg. 3's batch
         horizon = 5 if args.quick else domain.horizon
         start = domain.start_state[None]
-        _, t_batch = _timed(lambda: rollout_returns(model, policy, params, start, horizon,
-                                                    domain.reward))
+        kwargs = dict(mode=mode, particles=particles)
+        _, t_batch = _timed(lambda: rollout_returns(
+            model, policy, params, start, horizon, domain.reward,
+            rng=np.random.default_rng(0), **kwargs))
         loop_params = params[:4]  # the loop is slow: time 4 vectors, scale to 2d
-        _, t_loop = _timed(lambda: rollout_returns_loop(model, policy, loop_params, start,
-                                                        horizon, domain.reward))
+        _, t_loop = _timed(lambda: rollout_returns_loop(
+            model, policy, loop_params, start, horizon, domain.reward,
+            rng=np.random.default_rng(0), **kwargs))
         t_loop *= len(params) / len(loop_params)
-        rows.append([name, str(2 * d), str(horizon), t_batch, t_loop, t_loop / t_batch])
+        rows.append([name, f"{mode} x{particles}", str(2 * d), str(horizon), t_batch, t_loop,
+                     t_loop / t_batch])
     _table("rollout: 2d perturbed policies, batched vs per-rollout loop (loop scaled from 4)",
-           ["domain", "policies", "T", "batched s", "loop s", "speedup"], rows)
+           ["domain", "mode", "policies", "T", "batched s", "loop s", "speedup"], rows)
 
 
 def bench_update(args):
