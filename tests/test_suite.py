@@ -243,3 +243,24 @@ def test_state_box_is_documented_for_every_domain():
 def test_assets_are_shipped():
     assert "./common/materials.xml" in common.ASSETS
     assert (common.MODELS_DIR / "usv.xml").exists()
+
+
+def test_plugin_built_for_another_mujoco_is_a_clear_error(monkeypatch):
+    from envs import _plugins
+
+    import re
+
+    built = re.escape(mujoco.__version__)
+    monkeypatch.setattr(_plugins, "_loaded_path", None)
+    monkeypatch.setattr(_plugins.mujoco, "mj_version", lambda: 3017000)
+    with pytest.raises(_plugins.PluginLibraryError,
+                       match=rf"built against MuJoCo {built} but mujoco 3\.17\.0 is running"):
+        _plugins.load()
+
+
+def test_missing_plugin_library_is_a_clear_error(monkeypatch, tmp_path):
+    from envs import _plugins
+
+    monkeypatch.setattr(_plugins, "__file__", str(tmp_path / "_plugins.py"))
+    with pytest.raises(_plugins.PluginLibraryError, match="not built.*pip install"):
+        _plugins.library_path()
