@@ -91,3 +91,15 @@ def test_bad_parameters_are_refused():
         policy.apply(policy.params[None], np.zeros((2, 1, 4)))
     with pytest.raises(ValueError, match="kind"):
         policy_from_dict({"kind": "neural"})
+
+
+def test_tile_policy_scales_the_state_error():
+    goal = np.array([100.0, 100.0, 0.0, 0.0])
+    scale = np.array([100.0, 50.0, np.pi, 0.25])
+    weights = np.linspace(-1, 1, 16).reshape(4, 4)
+    policy = TilePolicy(goal, [0, 1], [0, 1, 2, 3], [-10], [10], params=weights.ravel(),
+                        scale=scale)
+    s = np.array([40.0, 130.0, 0.3, -0.1])
+    np.testing.assert_allclose(policy(s), [weights[2] @ ((s - goal) / scale)])
+    with pytest.raises(ValueError, match="scale"):
+        TilePolicy(goal, [0, 1], [0, 1, 2, 3], [-1], [1], scale=[1.0, 0.0, 1.0, 1.0])
