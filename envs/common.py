@@ -136,6 +136,7 @@ class Navigate(base.Task):
         if start not in ("fixed", "uniform"):
             raise ValueError(f"start: expected 'fixed' or 'uniform', got {start!r}")
         self._start = start
+        self._action_spec = None
         super().__init__(random=random)
 
     @property
@@ -159,8 +160,9 @@ class Navigate(base.Task):
 
     def checked_action(self, action, physics):
         """`action` validated and clipped against the (cached) action spec."""
-        spec = getattr(self, "_action_spec", None) or self.action_spec(physics)
-        return check_action(action, spec)
+        if self._action_spec is None:
+            self._action_spec = self.action_spec(physics)
+        return check_action(action, self._action_spec)
 
     def before_step(self, action, physics):
         physics.set_control(self.checked_action(action, physics))

@@ -27,7 +27,7 @@ import numpy as np  # noqa: E402
 from hetpg import domains  # noqa: E402
 from hetpg.data import write_atomic  # noqa: E402
 from hetpg.runs import (  # noqa: E402
-    POLICIES, RunDirectoryError, read_config, read_metrics, read_policy)
+    METRICS, POLICIES, RunDirectoryError, read_config, read_metrics, read_policy)
 
 MODEL_LABELS = {"het": "heteroscedastic GP", "gp": "standard GP"}
 MODEL_COLOURS = {"het": "tab:red", "gp": "tab:blue"}

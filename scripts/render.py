@@ -21,6 +21,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 try:
     from hetpg import domains, render
+    from hetpg.cli import positive_float, positive_int
     from hetpg.runs import RunDirectoryError, read_config, read_policy
 except (ImportError, RuntimeError, OSError) as _error:
     # mujoco refuses an unknown MUJOCO_GL, and dm_control an unusable EGL, when first imported.
@@ -30,20 +31,6 @@ except (ImportError, RuntimeError, OSError) as _error:
              f"{os.environ.get('MUJOCO_GL')!r}: {_error}\nOn a machine without a GPU or display "
              "use MUJOCO_GL=egl (Mesa's llvmpipe); if EGL is unavailable, use the software "
              "fallback: apt-get install libosmesa6 and run with MUJOCO_GL=osmesa.")
-
-
-def _positive_int(text):
-    value = int(text)
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text}")
-    return value
-
-
-def _positive_float(text):
-    value = float(text)
-    if not 0 < value < float("inf"):
-        raise argparse.ArgumentTypeError(f"expected a finite number > 0, got {text}")
-    return value
 
 
 def parser():
@@ -56,13 +43,13 @@ def parser():
     p.add_argument("--out", required=True,
                    help="output: .mp4 (H.264), .gif, or a folder (no suffix / trailing /) of PNGs")
     p.add_argument("--camera", default=render.DEFAULT_CAMERA, help="model camera name")
-    p.add_argument("--width", type=_positive_int, default=640)
-    p.add_argument("--height", type=_positive_int, default=480)
-    p.add_argument("--fps", type=_positive_float, default=render.DEFAULT_FPS,
+    p.add_argument("--width", type=positive_int, default=640)
+    p.add_argument("--height", type=positive_int, default=480)
+    p.add_argument("--fps", type=positive_float, default=render.DEFAULT_FPS,
                    help="video frame rate (one frame per control step)")
-    p.add_argument("--episodes", type=_positive_int, default=1, help="episodes back to back")
+    p.add_argument("--episodes", type=positive_int, default=1, help="episodes back to back")
     p.add_argument("--seed", type=int, default=0, help="environment (USBL noise) seed")
-    p.add_argument("--steps", type=_positive_int, default=None,
+    p.add_argument("--steps", type=positive_int, default=None,
                    help="control steps per episode (default: the run's or the task's horizon)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     return p

@@ -20,31 +20,10 @@ import sys
 from tqdm import tqdm  # noqa: E402
 
 from hetpg import domains  # noqa: E402
+from hetpg.cli import flag, positive_float, positive_int  # noqa: E402
 from hetpg.pg import MODELS, SCHEDULES, Config  # noqa: E402
 from hetpg.rollout import MODES  # noqa: E402
 from hetpg.runs import Run, RunDirectoryError  # noqa: E402
-
-
-def _positive_int(text):
-    value = int(text)
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text}")
-    return value
-
-
-def _positive_float(text):
-    value = float(text)
-    if not value > 0 or value == float("inf"):
-        raise argparse.ArgumentTypeError(f"expected a finite number > 0, got {text}")
-    return value
-
-
-def _flag(text):
-    if text.lower() in ("1", "true", "yes"):
-        return True
-    if text.lower() in ("0", "false", "no"):
-        return False
-    raise argparse.ArgumentTypeError(f"expected true or false, got {text}")
 
 
 def parser():
@@ -55,27 +34,27 @@ def parser():
     p.add_argument("--resume", action="store_true", help="continue the run in --out")
     p.add_argument("--domain", choices=sorted(domains.DOMAINS), default=None, help="(usv)")
     p.add_argument("--model", choices=MODELS, default=None, help="het or gp (het)")
-    p.add_argument("--trajectories", type=_positive_int, default=None, help="N per update")
-    p.add_argument("--updates", type=_positive_int, default=None, help="U")
+    p.add_argument("--trajectories", type=positive_int, default=None, help="N per update")
+    p.add_argument("--updates", type=positive_int, default=None, help="U")
     p.add_argument("--seed", type=int, default=None, help="(0)")
-    p.add_argument("--beta", type=_positive_float, default=None, help="learning rate")
-    p.add_argument("--max-step", type=_positive_float, default=None,
+    p.add_argument("--beta", type=positive_float, default=None, help="learning rate")
+    p.add_argument("--max-step", type=positive_float, default=None,
                    help="largest L2 parameter change per update")
     p.add_argument("--schedule", choices=SCHEDULES, default=None, help="(fixed)")
-    p.add_argument("--schedule-decay", type=_positive_float, default=None)
-    p.add_argument("--dtheta", type=_positive_float, default=None, help="perturbation of Alg. 3")
+    p.add_argument("--schedule-decay", type=positive_float, default=None)
+    p.add_argument("--dtheta", type=positive_float, default=None, help="perturbation of Alg. 3")
     p.add_argument("--gamma", type=float, default=None, help="discount (1)")
-    p.add_argument("--horizon", type=_positive_int, default=None, help="T (the task's)")
+    p.add_argument("--horizon", type=positive_int, default=None, help="T (the task's)")
     p.add_argument("--rollout", choices=MODES, default=None, help="mean or sample (the domain's: sample on point, mean on usv/auv)")
-    p.add_argument("--particles", type=_positive_int, default=None, help="sample-mode draws per start (10)")
+    p.add_argument("--particles", type=positive_int, default=None, help="sample-mode draws per start (10)")
     p.add_argument("--target", choices=("delta", "absolute"), default=None, help="(delta)")
-    p.add_argument("--accumulate", type=_flag, default=None, help="keep D_f across updates")
-    p.add_argument("--n-samples", type=_positive_int, default=None, help="M of Alg. 1 (100)")
-    p.add_argument("--tol", type=_positive_float, default=None, help="EM tolerance (1e-4)")
-    p.add_argument("--max-iter", type=_positive_int, default=None, help="EM cap per update (10)")
+    p.add_argument("--accumulate", type=flag, default=None, help="keep D_f across updates")
+    p.add_argument("--n-samples", type=positive_int, default=None, help="M of Alg. 1 (100)")
+    p.add_argument("--tol", type=positive_float, default=None, help="EM tolerance (1e-4)")
+    p.add_argument("--max-iter", type=positive_int, default=None, help="EM cap per update (10)")
     p.add_argument("--h-optimize", choices=("first", "every"), default=None,
                    help="re-maximise the h-process evidence in the first or every E step")
-    p.add_argument("--heldout-episodes", type=_positive_int, default=None)
+    p.add_argument("--heldout-episodes", type=positive_int, default=None)
     return p
 
 

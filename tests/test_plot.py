@@ -130,3 +130,13 @@ def test_script_errors_without_traceback(tmp_path):
     assert result.returncode == 2
     assert "nowhere" in result.stderr and "Traceback" not in result.stderr
     assert not (tmp_path / "x.png").exists()
+
+
+def test_model_errors_name_the_file_when_columns_are_missing(tmp_path):
+    run = make_run(tmp_path / "run")
+    text = (run / "metrics.csv").read_text().splitlines()
+    keep = [i for i, c in enumerate(text[0].split(",")) if not c.startswith("mse_")]
+    (run / "metrics.csv").write_text(
+        "\n".join(",".join(line.split(",")[i] for i in keep) for line in text) + "\n")
+    with pytest.raises(RunDirectoryError, match=r"metrics\.csv: missing column\(s\)"):
+        plot.model_errors(plot.load_runs([run]))

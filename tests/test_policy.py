@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from hetpg import domains
-from hetpg.policy import ComposedPolicy, LinearPolicy, TilePolicy, policy_from_dict
+from hetpg.policy import LinearPolicy, TilePolicy, policy_from_dict
 
 
 def test_linear_policy_is_gain_times_state_error():

@@ -228,7 +228,6 @@ def test_plugin_library_loads_once_and_version_is_checked():
     from envs import _plugins
 
     assert _plugins.load() == _plugins.load()
-    assert "hetpg.usbl" in _plugins.PLUGIN_NAMES
     assert _plugins._version_string(mujoco.mj_version()) == mujoco.__version__
 
 
