@@ -274,8 +274,9 @@ def _bounds(d, learn_noise, noise_bounds=LOG_NOISE_BOUNDS):
 
 
 def _maximise_evidence(theta0, X, y, fixed_noise, learn_noise, bounds, method, n_restarts,
-                       rng, jitter, max_jitter, output):
-    """Maximise Eq. 6 from theta0 (plus n_restarts random starts); return (theta, lml)."""
+                       rng, jitter, max_jitter, output, extra_starts=()):
+    """Maximise Eq. 6 from theta0 (plus `extra_starts` and n_restarts random starts); return
+    the best (theta, lml)."""
     lo, hi = np.array(bounds).T
 
     def objective(theta):
@@ -290,7 +291,7 @@ def _maximise_evidence(theta0, X, y, fixed_noise, learn_noise, bounds, method, n
                                   output)
         return -lml, -grad
 
-    starts = [np.clip(theta0, lo, hi)]
+    starts = [np.clip(theta0, lo, hi)] + [np.clip(s, lo, hi) for s in extra_starts]
     for _ in range(n_restarts):
         # restarts within the central part of the box, where data-scaled optima live
         starts.append(rng.uniform(np.maximum(lo, -2.5), np.minimum(hi, 2.5)))
@@ -584,6 +585,7 @@ class HeteroscedasticGP(_Standardised):
         self._z_mean, self._z_std = np.zeros(m), np.ones(m)
         h_bounds = _bounds(d, True, LOG_H_NOISE_BOUNDS)
         f_bounds = _bounds(d, False)
+        default_f = np.r_[np.full(d, _DEFAULT_START["log_length"]), _DEFAULT_START["log_signal"]]
         for j in range(m):
             y = self._Y[:, j]
             for t in range(1, self.max_iter + 1):
@@ -602,10 +604,17 @@ class HeteroscedasticGP(_Standardised):
                         self.jitter, self.max_jitter, j)
                 self._z_mean[j], self._z_std[j] = z_mean[0], z_std[0]
                 noise[:, j] = self._h_mean_at_training(self._h_posterior(theta_h[j], j), j)
-                # Alg. 1 line 9 (M step): theta_f maximising Eq. 6 with K_g = diag(exp(mu_h))
+                # Alg. 1 line 9 (M step): theta_f maximising Eq. 6 with K_g = diag(exp(mu_h)).
+                # The first M step of a warm-started fit also starts from the default
+                # hyperparameters: on new data, the old theta_f can misfit so badly at the
+                # near-zero noise of a noise-free output (evidence -3e4 against +2.8e3 at
+                # the optimum, usv heading, measured) that L-BFGS-B's first step lands in the
+                # box corner, where all lengthscales but the irrelevant ones are at their
+                # bounds and the gradient vanishes (evidence -570).
+                extra = [default_f] if (t == 1 and init is not None) else []
                 new_theta_f, _ = _maximise_evidence(
                     theta_f[j], self._X, y, noise[:, j], False, f_bounds, method, 0, rng,
-                    self.jitter, self.max_jitter, j)
+                    self.jitter, self.max_jitter, j, extra_starts=extra)
                 delta = np.linalg.norm(new_theta_f - theta_f[j])
                 theta_f[j] = new_theta_f
                 self.delta_theta_[j] = delta

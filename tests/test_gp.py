@@ -1,6 +1,8 @@
 """Tests of hetpg.gp against independent truths: scikit-learn, finite differences, dense algebra,
 and statistical bounds on synthetic heteroscedastic data."""
 
+import warnings
+
 import numpy as np
 import pytest
 from sklearn.gaussian_process import GaussianProcessRegressor
@@ -360,3 +362,25 @@ def test_h_optimize_first_tracks_noise_over_many_draws():
     assert np.mean(nlpd_differences) < 0
     with pytest.raises(ValueError, match="h_optimize"):
         HeteroscedasticGP(h_optimize="never")
+
+
+def test_warm_start_survives_new_data_on_a_noise_free_output():
+    # Noise-free y = w^T x. Warm-starting on data where another input matters makes the old
+    # theta_f misfit hugely at the near-zero noise; without the default start in the first M
+    # step, L-BFGS-B jumped into the box corner (all relevant lengthscales at 1e-3) and the
+    # model predicted the mean: relative RMSE 1.0006 (measured) against 6e-6 from a cold fit.
+    rng = np.random.default_rng(0)
+
+    def data(n, w):
+        X = rng.uniform(-1, 1, (n, 4))
+        return X, X @ w
+
+    XA, yA = data(200, np.array([0.5, 0.0, 0.0, 0.0]))
+    XB, yB = data(200, np.array([0.5, 0.0, 0.0, 0.3]))
+    Xt, yt = data(500, np.array([0.5, 0.0, 0.0, 0.3]))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ConvergenceWarning)
+        first = HeteroscedasticGP(seed=0, max_iter=5).fit(XA, yA)
+        warm = HeteroscedasticGP(seed=0, max_iter=5).fit(XB, yB, init=first)
+    mean, _ = warm.predict(Xt)
+    assert np.sqrt(np.mean((mean - yt) ** 2)) < 1e-3 * yt.std()
