@@ -291,7 +291,13 @@ def _maximise_evidence(theta0, X, y, fixed_noise, learn_noise, bounds, method, n
                                   output)
         return -lml, -grad
 
-    starts = [np.clip(theta0, lo, hi)] + [np.clip(s, lo, hi) for s in extra_starts]
+    starts = [np.clip(theta0, lo, hi)]
+    if len(extra_starts):
+        # Of theta0 and the extra starts, optimise from the one with the highest evidence only
+        # (one evaluation each instead of one optimisation each).
+        candidates = starts + [np.clip(s, lo, hi) for s in extra_starts]
+        values = [-objective(c)[0] for c in candidates]
+        starts = [candidates[int(np.argmax(values))]]
     for _ in range(n_restarts):
         # restarts within the central part of the box, where data-scaled optima live
         starts.append(rng.uniform(np.maximum(lo, -2.5), np.minimum(hi, 2.5)))
@@ -605,12 +611,12 @@ class HeteroscedasticGP(_Standardised):
                 self._z_mean[j], self._z_std[j] = z_mean[0], z_std[0]
                 noise[:, j] = self._h_mean_at_training(self._h_posterior(theta_h[j], j), j)
                 # Alg. 1 line 9 (M step): theta_f maximising Eq. 6 with K_g = diag(exp(mu_h)).
-                # The first M step of a warm-started fit also starts from the default
-                # hyperparameters: on new data, the old theta_f can misfit so badly at the
-                # near-zero noise of a noise-free output (evidence -3e4 against +2.8e3 at
-                # the optimum, usv heading, measured) that L-BFGS-B's first step lands in the
-                # box corner, where all lengthscales but the irrelevant ones are at their
-                # bounds and the gradient vanishes (evidence -570).
+                # The first M step of a warm-started fit starts from the old theta_f or the
+                # default hyperparameters, whichever has the higher evidence on the new data:
+                # the old theta_f can misfit so badly at the near-zero noise of a noise-free
+                # output (evidence -3.1e4 against +2.8e3 at the optimum, usv heading,
+                # measured) that L-BFGS-B's first step lands in the box corner, where the
+                # relevant lengthscales sit at 1e-3 and the gradient vanishes (evidence -568).
                 extra = [default_f] if (t == 1 and init is not None) else []
                 new_theta_f, _ = _maximise_evidence(
                     theta_f[j], self._X, y, noise[:, j], False, f_bounds, method, 0, rng,
