@@ -11,6 +11,14 @@ def positive_int(text):
     return value
 
 
+def non_negative_int(text):
+    """An integer >= 0."""
+    value = int(text)
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text}")
+    return value
+
+
 def positive_float(text):
     """A finite number > 0."""
     value = float(text)

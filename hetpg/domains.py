@@ -140,8 +140,9 @@ DOMAINS = {
         observe=_usv_observe,
         true_state=lambda s: np.asarray(s, dtype=np.float64).copy(),
         make_policy=_usv_policy,
-        defaults=dict(beta=1e-7, max_step=0.005, dtheta=1e-4, trajectories=10, updates=200,
-                      gamma=1.0),
+        defaults=dict(beta=1e-7, max_step=0.002, step_rule="normalized", line_search=4,
+                      schedule="robbins-monro", schedule_decay=20.0, dtheta=1e-4,
+                      trajectories=10, updates=200, gamma=1.0),
     ),
     "auv": Domain(
         name="auv",

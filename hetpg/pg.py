@@ -7,6 +7,14 @@ heteroscedastic GP, warm-started from the previous update's model, or a standard
 gradient, ``theta <- theta + beta_i grad`` (Eq. 5) and an evaluation of the new policy in the
 true environment from the paper's fixed start (the learning curve of Fig. 2).
 
+Steps (``parameter_step``, ``line_search``): "capped" is Eq. 5, beta_i grad, cut to length
+max_step_i when longer; "normalized" always steps max_step_i along grad / |grad|. Optionally a
+model line search keeps the best of step / 2^j, j < k, by model return (one more batched call).
+The schedule (fixed or Robbins-Monro) scales beta_i and max_step_i alike. Why usv needs the
+normalized, line-searched, decaying step: model gradients there span 1e1 to 1e7 between updates
+and cross a ridge of the return, so a fixed beta stalls or zig-zags (numbers in
+hetpg/domains.py).
+
 Determinism and resumption: every random choice of update i comes from
 ``SeedSequence([seed, i])`` (environment seeds, model seed, rollout normals), never from a
 stream that runs across updates, so a run resumed from the checkpoint of update i repeats
@@ -27,6 +35,7 @@ from hetpg.rollout import MODES, rollout_returns
 
 MODELS = ("het", "gp")
 SCHEDULES = ("fixed", "robbins-monro")
+STEP_RULES = ("capped", "normalized")
 
 
 def central_difference_gradient(evaluate, theta, dtheta):
@@ -64,6 +73,39 @@ def capped_step(step, max_step):
     return step if length <= max_step else step * (max_step / length)
 
 
+def parameter_step(grad, beta_i, max_step_i, rule="capped"):
+    """The change of theta in Eq. 5 for gradient `grad`.
+
+    "capped"      beta_i grad, scaled down to L2 length max_step_i when longer (Eq. 5 with a cap).
+    "normalized"  max_step_i grad / |grad|: every step has length max_step_i, whatever the
+                  gradient's magnitude (normalized gradient ascent; beta_i is not used). A zero
+                  gradient gives no step.
+    max_step_i follows the learning-rate schedule (``Trainer.step``), so the Robbins-Monro
+    sequence shrinks capped and normalized steps alike.
+    """
+    grad = np.asarray(grad, dtype=np.float64)
+    if rule == "capped":
+        return capped_step(beta_i * grad, max_step_i)
+    if rule == "normalized":
+        length = float(np.linalg.norm(grad))
+        return np.zeros_like(grad) if length == 0.0 else grad * (max_step_i / length)
+    raise ValueError(f"step_rule: expected one of {STEP_RULES}, got {rule!r}")
+
+
+def line_search(evaluate, theta, step, k):
+    """The step among step / 2^j, j = 0..k-1, whose policy has the highest return.
+
+    evaluate: (k, d) parameter vectors -> (k,) returns (model rollouts), called once. A zero
+    step is returned as it is. Ties go to the longest step.
+    """
+    step = np.asarray(step, dtype=np.float64)
+    if k < 1 or not np.any(step):
+        return step
+    fractions = 0.5 ** np.arange(k)
+    eta = np.asarray(evaluate(theta + fractions[:, None] * step), dtype=np.float64)
+    return fractions[int(np.argmax(eta))] * step
+
+
 @dataclasses.dataclass
 class Config:
     """Every setting of a training run (written to config.json)."""
@@ -79,8 +121,15 @@ class Config:
     # usv), and a fixed beta alone diverges within a few updates; the cap keeps Eq. 5's
     # direction and its beta where gradients are moderate.
     max_step: float = None
-    schedule: str = "fixed"
-    schedule_decay: float = 50.0
+    # "capped" (beta grad, capped at max_step) or "normalized" (steps of length max_step in the
+    # gradient's direction); see parameter_step. None: the domain's default.
+    step_rule: str = None
+    # Model line search: 0 takes the step as it is; k > 0 also rolls out theta + step / 2^j for
+    # j = 0..k-1 through the same model (one more batched call) and keeps the one with the
+    # highest model return. None: the domain's default.
+    line_search: int = None
+    schedule: str = None  # None: the domain's default, else "fixed"
+    schedule_decay: float = None  # None: the domain's default, else 50
     dtheta: float = None
     gamma: float = None
     horizon: int = None  # T; None: the task's
@@ -108,6 +157,10 @@ class Config:
         for key, default in domain.defaults.items():
             if key in values and values[key] is None:
                 values[key] = default
+        for key, fallback in (("step_rule", "capped"), ("line_search", 0),
+                              ("schedule", "fixed"), ("schedule_decay", 50.0)):
+            if values[key] is None:
+                values[key] = fallback
         if values["rollout"] is None:
             values["rollout"] = "mean"
         if given_particles is None:
@@ -132,6 +185,11 @@ class Config:
             raise ValueError(f"model: expected one of {MODELS}, got {self.model!r}")
         if self.rollout not in MODES:
             raise ValueError(f"rollout: expected one of {MODES}, got {self.rollout!r}")
+        if (not isinstance(self.line_search, (int, np.integer)) or isinstance(self.line_search, bool)
+                or self.line_search < 0):
+            raise ValueError(f"line_search: expected an integer >= 0, got {self.line_search!r}")
+        if self.step_rule not in STEP_RULES:
+            raise ValueError(f"step_rule: expected one of {STEP_RULES}, got {self.step_rule!r}")
         if self.schedule not in SCHEDULES:
             raise ValueError(f"schedule: expected one of {SCHEDULES}, got {self.schedule!r}")
         for name in ("beta", "dtheta", "tol", "schedule_decay", "max_step"):
@@ -182,6 +240,16 @@ class Trainer:
         returns = np.bincount(log.episode, weights=log.rewards)
         return float(returns.mean()), log
 
+    def goal_distances(self, log):
+        """Mean over `log`'s episodes of the true distance to the goal at the end and at the
+        closest approach [m] (a USV cannot stop, so it passes the goal rather than reaching it)."""
+        position = log.true_next[:, list(self.domain.position_index)]
+        distance = np.linalg.norm(position - self.domain.goal, axis=1)
+        episodes = np.unique(log.episode)
+        final = [distance[log.episode == e][-1] for e in episodes]
+        closest = [distance[log.episode == e].min() for e in episodes]
+        return float(np.mean(final)), float(np.mean(closest))
+
     def fit(self, data, seed):
         """Het_Update (Alg. 1) warm-started from the last model, or a standard GP fit."""
         X, Y = data.inputs(), data.targets(self.config.target)
@@ -230,18 +298,27 @@ class Trainer:
             return eta[1:]
 
         grad = central_difference_gradient(evaluate, theta, cfg.dtheta)
-        t3 = time.perf_counter()
         beta = learning_rate(cfg.beta, i, cfg.schedule, cfg.schedule_decay)
-        self.policy = self.policy.with_params(theta + capped_step(beta * grad, cfg.max_step))
+        max_step = learning_rate(cfg.max_step, i, cfg.schedule, cfg.schedule_decay)
+        step = parameter_step(grad, beta, max_step, cfg.step_rule)
+        if cfg.line_search:
+            step = line_search(lambda batch: self.model_returns(model, batch, rollout_seed),
+                               theta, step, cfg.line_search)
+        t3 = time.perf_counter()
+        self.policy = self.policy.with_params(theta + step)
         true_return, heldout = self.evaluate(self.policy, eval_seed, cfg.heldout_episodes)
         errors = self.one_step_errors(model, heldout)
+        final_distance, closest_distance = self.goal_distances(heldout)
         self.model, self.data, self.update = model, data if cfg.accumulate else self.data, i + 1
         row = dict(
             update=i + 1,
             true_return=true_return,
+            final_distance=final_distance,
+            closest_distance=closest_distance,
             model_return=evaluate_all["model_return"],
             grad_norm=float(np.linalg.norm(grad)),
             beta=beta,
+            step_norm=float(np.linalg.norm(step)),
             collect_time=t1 - t0,
             fit_time=t2 - t1,
             gradient_time=t3 - t2,
@@ -256,5 +333,7 @@ class Trainer:
     def initial_row(self):
         """Row 0 of the learning curve: the initial policy's true return."""
         _, _, _, eval_seed = _seeds(self.config.seed, _INITIAL_EVALUATION, 4)
-        true_return, _ = self.evaluate(self.policy, eval_seed, self.config.heldout_episodes)
-        return dict(update=0, true_return=true_return)
+        true_return, log = self.evaluate(self.policy, eval_seed, self.config.heldout_episodes)
+        final_distance, closest_distance = self.goal_distances(log)
+        return dict(update=0, true_return=true_return, final_distance=final_distance,
+                    closest_distance=closest_distance)

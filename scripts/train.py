@@ -20,8 +20,8 @@ import sys
 from tqdm import tqdm  # noqa: E402
 
 from hetpg import domains  # noqa: E402
-from hetpg.cli import flag, positive_float, positive_int  # noqa: E402
-from hetpg.pg import MODELS, SCHEDULES, Config  # noqa: E402
+from hetpg.cli import flag, non_negative_int, positive_float, positive_int  # noqa: E402
+from hetpg.pg import MODELS, SCHEDULES, STEP_RULES, Config  # noqa: E402
 from hetpg.rollout import MODES  # noqa: E402
 from hetpg.runs import Run, RunDirectoryError  # noqa: E402
 
@@ -40,8 +40,15 @@ def parser():
     p.add_argument("--beta", type=positive_float, default=None, help="learning rate")
     p.add_argument("--max-step", type=positive_float, default=None,
                    help="largest L2 parameter change per update")
-    p.add_argument("--schedule", choices=SCHEDULES, default=None, help="(fixed)")
-    p.add_argument("--schedule-decay", type=positive_float, default=None)
+    p.add_argument("--step-rule", choices=STEP_RULES, default=None,
+                   help="capped: beta grad capped at --max-step; normalized: steps of length "
+                        "--max-step (the domain's: normalized on usv, capped elsewhere)")
+    p.add_argument("--line-search", type=non_negative_int, default=None,
+                   help="also try steps / 2^j, j < k, through the model; keep the best (usv 4, else 0)")
+    p.add_argument("--schedule", choices=SCHEDULES, default=None,
+                   help="of beta and --max-step (robbins-monro on usv, fixed elsewhere)")
+    p.add_argument("--schedule-decay", type=positive_float, default=None,
+                   help="Robbins-Monro: rate / (1 + update / decay) (usv 20, else 50)")
     p.add_argument("--dtheta", type=positive_float, default=None, help="perturbation of Alg. 3")
     p.add_argument("--gamma", type=float, default=None, help="discount (1)")
     p.add_argument("--horizon", type=positive_int, default=None, help="T (the task's)")

@@ -6,7 +6,8 @@ import pytest
 from envs import common
 from hetpg import domains
 from hetpg.gp import GP
-from hetpg.pg import central_difference_gradient, learning_rate
+from hetpg.pg import (Config, central_difference_gradient, learning_rate, line_search,
+                      parameter_step)
 from hetpg.policy import LinearPolicy
 from hetpg.rollout import rollout_returns, rollout_returns_loop
 
@@ -180,3 +181,40 @@ def test_robbins_monro_schedule():
     assert (rates**2).sum() < 100 / 9.5
     with pytest.raises(ValueError, match="schedule"):
         learning_rate(1.0, 0, "adam")
+
+
+def test_parameter_step_rules():
+    grad = np.array([3.0, -4.0])  # |grad| = 5
+    # capped: beta grad while shorter than the cap, else the cap's length in grad's direction.
+    np.testing.assert_allclose(parameter_step(grad, 0.1, 1.0, "capped"), [0.3, -0.4])
+    np.testing.assert_allclose(parameter_step(grad, 1.0, 1.0, "capped"), [0.6, -0.8])
+    # normalized: always max_step long, whatever the gradient's magnitude; beta is unused.
+    for scale in (1e-6, 1.0, 1e9):
+        np.testing.assert_allclose(parameter_step(scale * grad, 123.0, 0.5, "normalized"),
+                                   [0.3, -0.4])
+    assert not np.any(parameter_step(np.zeros(2), 1.0, 0.5, "normalized"))
+    with pytest.raises(ValueError, match="step_rule"):
+        parameter_step(grad, 1.0, 1.0, "adam")
+    with pytest.raises(ValueError, match="step_rule"):
+        Config(domain="usv", step_rule="adam").resolved()
+
+
+def test_line_search_keeps_the_best_halving_in_one_call():
+    # eta(theta) = -|theta - 1|^2 from theta = 0: of the steps 8, 4, 2, 1, 0.5 along e_0 the
+    # step of length 1 lands on the optimum.
+    calls = []
+
+    def evaluate(batch):
+        calls.append(len(batch))
+        return -np.sum((batch - np.array([1.0, 0.0])) ** 2, axis=1)
+
+    step = line_search(evaluate, np.zeros(2), np.array([8.0, 0.0]), 5)
+    np.testing.assert_allclose(step, [1.0, 0.0])
+    assert calls == [5]
+    # k = 0 and a zero step return the step untouched, without evaluating.
+    np.testing.assert_allclose(line_search(evaluate, np.zeros(2), np.array([8.0, 0.0]), 0),
+                               [8.0, 0.0])
+    assert not np.any(line_search(evaluate, np.zeros(2), np.zeros(2), 5))
+    assert calls == [5]
+    with pytest.raises(ValueError, match="line_search"):
+        Config(domain="usv", line_search=-1).resolved()

@@ -144,3 +144,16 @@ def test_rollout_defaults_per_domain():
     usv = Config(domain="usv").resolved()
     assert (usv.rollout, usv.particles) == ("mean", 1)
     assert Config(domain="usv", rollout="sample").resolved().particles == 10
+
+
+def test_usv_default_step_is_normalized_and_line_searched():
+    config = Config(domain="usv", trajectories=3, updates=1, seed=0, n_samples=20, max_iter=3)
+    trainer = Trainer(config)
+    assert (trainer.config.step_rule, trainer.config.line_search) == ("normalized", 4)
+    theta = trainer.policy.params
+    row, _ = trainer.step()
+    # update 0 of the Robbins-Monro schedule: the full max_step, halved 0 to 3 times.
+    lengths = trainer.config.max_step * 0.5 ** np.arange(4)
+    change = np.linalg.norm(trainer.policy.params - theta)
+    assert np.isclose(change, lengths, rtol=1e-9).any() and change == pytest.approx(row["step_norm"])
+    assert 0 <= row["closest_distance"] <= row["final_distance"]
