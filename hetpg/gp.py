@@ -280,6 +280,16 @@ def _maximise_evidence(theta0, X, y, fixed_noise, learn_noise, bounds, method, n
     lo, hi = np.array(bounds).T
 
     def objective(theta):
+        try:
+            return _objective(theta)
+        except np.linalg.LinAlgError:
+            # A point the search probes where even max_jitter cannot make K positive definite
+            # (far out in the box; measured on auv, log sigma_f = 4.6) is rejected like an
+            # infinitely bad one and the line search backs off, as scikit-learn does. When no
+            # point at all can be factorised, the LinAlgError is raised below.
+            return np.inf, np.zeros_like(theta)
+
+    def _objective(theta):
         if method == "CG":
             # CG has no bounds: evaluate at the projection; clipped coordinates get zero slope.
             clipped = np.clip(theta, lo, hi)
@@ -314,6 +324,8 @@ def _maximise_evidence(theta0, X, y, fixed_noise, learn_noise, bounds, method, n
         lml = -result.fun
         if lml > best_lml:
             best_theta, best_lml = theta, lml
+    if best_theta is None:  # nothing could be factorised: raise the named LinAlgError
+        _objective(starts[0])
     return best_theta, best_lml
 
 

@@ -384,3 +384,31 @@ def test_warm_start_survives_new_data_on_a_noise_free_output():
         warm = HeteroscedasticGP(seed=0, max_iter=5).fit(XB, yB, init=first)
     mean, _ = warm.predict(Xt)
     assert np.sqrt(np.mean((mean - yt) ** 2)) < 1e-3 * yt.std()
+
+
+def test_search_survives_points_that_cannot_be_factorised(monkeypatch):
+    # y of sd 100 puts the evidence optimum at log sigma_f ~ 4.6; make every K with
+    # log sigma_f > 1 fail, as far-out points of the box do (auv, measured). The search must
+    # back off and return a factorisable optimum, not raise.
+    import hetpg.gp as gp_module
+
+    rng = np.random.default_rng(0)
+    X = rng.uniform(-1, 1, (40, 2))
+    y = 100.0 * np.sin(2 * X[:, 0])
+    real = gp_module._cholesky
+
+    def fragile(K, jitter, max_jitter, output, theta):
+        if theta[2] > 1.0:
+            raise np.linalg.LinAlgError("not positive definite (test)")
+        return real(K, jitter, max_jitter, output, theta)
+
+    monkeypatch.setattr(gp_module, "_cholesky", fragile)
+    bounds = gp_module._bounds(2, True)
+    theta, lml = gp_module._maximise_evidence(np.zeros(4), X, y, None, True, bounds, "L-BFGS-B",
+                                              0, rng, 1e-10, 1e-4, 0)
+    assert np.isfinite(lml) and theta[2] <= 1.0 + 1e-9
+    # A start that cannot be factorised still raises the named error.
+    with pytest.raises(np.linalg.LinAlgError):
+        gp_module._maximise_evidence(np.array([0.0, 0.0, 2.0, -1.0]), X, y, None, True,
+                                     [(-1, 1), (-1, 1), (2, 3), (-9, 2)], "L-BFGS-B", 0, rng,
+                                     1e-10, 1e-4, 0)
