@@ -27,6 +27,14 @@ def positive_float(text):
     return value
 
 
+def non_negative_float(text):
+    """A finite number >= 0."""
+    value = float(text)
+    if not 0 <= value < float("inf"):
+        raise argparse.ArgumentTypeError(f"expected a finite number >= 0, got {text}")
+    return value
+
+
 def flag(text):
     """true/false, yes/no or 1/0."""
     if text.lower() in ("1", "true", "yes"):

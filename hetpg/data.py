@@ -93,12 +93,24 @@ def next_state_from_target(states, prediction, target):
     return states + prediction if target == "delta" else prediction
 
 
-def collect(env, domain, policy, n_trajectories):
+def collect(env, domain, policy, n_trajectories, explore=0.0, rng=None):
     """Runs `n_trajectories` episodes of `policy` in the dm_env `env`; returns their Transitions.
 
     The policy acts on the observed model state, as on the robot. The start of each episode is
     the task's (fixed or uniform, with the task's own seeded ``random``).
+
+    explore: sd of Gaussian noise added to every action, as a fraction of the action's
+    half-range (``policy.high - policy.low`` over 2), clipped to the bounds; `rng` draws it.
+    A deterministic linear policy makes the action an exact linear function of the model
+    inputs (the same observed state), so a model fitted to its data cannot tell the action's
+    effect from the state's: exploration noise makes them separable. The logged action is
+    the one applied.
     """
+    if not (np.isfinite(explore) and explore >= 0):
+        raise ValueError(f"explore: expected a finite number >= 0, got {explore!r}")
+    if explore > 0 and rng is None:
+        raise ValueError("rng: exploration noise needs a numpy.random.Generator")
+    half_range = (policy.high - policy.low) / 2.0
     rows = {f: [] for f in _FIELDS}
     for episode in range(n_trajectories):
         timestep = env.reset()
@@ -106,6 +118,9 @@ def collect(env, domain, policy, n_trajectories):
         true_state = domain.true_state(env.physics.state())
         while not timestep.last():
             action = policy(state)
+            if explore > 0:
+                action = np.clip(action + explore * half_range * rng.standard_normal(action.shape),
+                                 policy.low, policy.high)
             timestep = env.step(action)
             next_state = domain.observe(timestep.observation)
             true_next = domain.true_state(env.physics.state())

@@ -13,14 +13,37 @@ Model states:
                                                    pitch, p and q, which the vehicle holds at 0
                                                    (unactuated and unexcited, models/auv.xml)
 
-Defaults (``Domain.defaults``) were chosen by short sweeps on the het model, seed 0, recorded in
-the closing notes of the policy-gradient issue and in README.md. Point (re-measured on seeds 0
-and 1): beta, max_step, dtheta, N = 10, U = 200, gamma = 1 kept; the data-start box of
-envs/point.py narrowed to the low-noise [0, 60]^2 with +-10 m/s (the lever that made the model
-gradient agree with the true-dynamics gradient, see there); rollouts "sample" with 10 particles
-(hetpg.rollout has the mean/sample numbers). 200 updates, het: true return -6275 -> -2340
-(seed 0), -6280 -> -2007 (seed 1); a hand-tuned linear gain gets about -1770. ``sample_particles``
-is the particle count used when rollout is "sample" and particles is not given.
+Defaults (``Domain.defaults``) were chosen by short sweeps on the het model, seeds 0 and 1,
+recorded in the closing notes of the policy-gradient issue and in README.md.
+
+Point: beta 1e-6, max_step 0.01, dtheta 1e-3, N = 10, U = 200, gamma = 1; the data-start box
+of envs/point.py narrowed to the low-noise [0, 60]^2 with +-10 m/s (see there); rollouts
+"sample" with 10 particles (hetpg.rollout has the mean/sample numbers); exploration noise 0.2
+of the action half-range (2 m/s) on data collection. Why exploration: u = K (s - s_goal) is an
+exact linear function of the model inputs, so the data cannot tell the action's effect from the
+velocity's. The fitted f-process for delta-x put a lengthscale of e^8 on x_dot and explained
+delta-x by (x, u) instead, and the model gradient's cosine with the true-dynamics gradient
+over updates 1-4 was -0.14, -0.83, -0.95, -0.96 (seed 0, mean rollouts); with 0.2 it is 0.98,
+0.98, 0.23, 0.96. 200 updates, het, true return from the fixed start: -6275 -> -1733 (seed 0,
+final distance 3.8 m), -6280 -> -2686 (seed 1, 3.2 m); without exploration -4966 (28.9 m) and
+-1791 (3.1 m). A hand-tuned linear gain gets about -1770. ``sample_particles`` is the particle
+count used when rollout is "sample" and particles is not given.
+
+USV (seeds 0 and 1, 60-update trials, then 200-update runs): steps "normalized" to length
+max_step = 0.002 along the model gradient, a model line search over 4 halvings, and the
+Robbins-Monro decay 20 on the step length (beta is unused by the normalized rule). The model
+gradient's norm spans 1e1 to 1e7 between updates, so the capped Eq. 5 step (beta 1e-7, cap
+0.005, the old default) was sometimes 1e-5 of the cap and sometimes overshot: seed 0 ended on a
+plateau where omega is clipped at every visited state (zero gradient, -14705), seed 1 zig-zagged
+around -11500 (both measured after the warm-start fix of hetpg.gp, which was the first lever:
+before it the heading model of seed 0 lost its yaw-rate dependence at update 2). With the new
+step both seeds sit at about -9190 from update 3 (closest approach 1-9 m) in the 60-update
+trials; 200 updates: -18037 -> -9155 (seed 0, closest approach 5.3 m), -9127 (seed 1, 3.4 m),
+against about -9090 for a hand-written heading controller. No exploration noise (not measured
+with it). The data-start box is envs/usv.py's.
+
+AUV: not tuned (beta, max_step, dtheta as for point, capped steps, no exploration); see
+README.md for what its runs give.
 """
 
 import dataclasses
@@ -126,8 +149,8 @@ DOMAINS = {
         observe=_point_observe,
         true_state=lambda s: np.asarray(s, dtype=np.float64).copy(),
         make_policy=_point_policy,
-        defaults=dict(beta=1e-6, max_step=0.01, dtheta=1e-3, trajectories=10, updates=200,
-                      gamma=1.0, rollout="sample", sample_particles=10),
+        defaults=dict(beta=1e-6, max_step=0.01, dtheta=1e-3, explore=0.2, trajectories=10,
+                      updates=200, gamma=1.0, rollout="sample", sample_particles=10),
     ),
     "usv": Domain(
         name="usv",

@@ -139,6 +139,9 @@ class Config:
     rollout: str = None
     particles: int = None
     target: str = "delta"
+    # Exploration noise of the data-collection actions (hetpg.data.collect): sd as a fraction
+    # of the action half-range. None: the domain's default (0: the current policy as it is).
+    explore: float = None
     accumulate: bool = False  # keep D_f across updates instead of Alg. 2 line 4's reset
     n_samples: int = 100  # M of Alg. 1
     tol: float = 1e-4  # Sec. 3.1
@@ -157,7 +160,7 @@ class Config:
         for key, default in domain.defaults.items():
             if key in values and values[key] is None:
                 values[key] = default
-        for key, fallback in (("step_rule", "capped"), ("line_search", 0),
+        for key, fallback in (("step_rule", "capped"), ("line_search", 0), ("explore", 0.0),
                               ("schedule", "fixed"), ("schedule_decay", 50.0)):
             if values[key] is None:
                 values[key] = fallback
@@ -192,6 +195,8 @@ class Config:
             raise ValueError(f"step_rule: expected one of {STEP_RULES}, got {self.step_rule!r}")
         if self.schedule not in SCHEDULES:
             raise ValueError(f"schedule: expected one of {SCHEDULES}, got {self.schedule!r}")
+        if not (np.isfinite(self.explore) and self.explore >= 0):
+            raise ValueError(f"explore: expected a finite number >= 0, got {self.explore!r}")
         for name in ("beta", "dtheta", "tol", "schedule_decay", "max_step"):
             value = getattr(self, name)
             if not (np.isfinite(value) and value > 0):
@@ -231,7 +236,9 @@ class Trainer:
     def collect(self, seed):
         """Alg. 2 lines 5-7: N trajectories of the current policy, uniform starts."""
         env = self.environment("uniform", seed)
-        return collect(env, self.domain, self.policy, self.config.trajectories)
+        rng = np.random.default_rng([seed, 1])  # apart from the env's RandomState(seed)
+        return collect(env, self.domain, self.policy, self.config.trajectories,
+                       explore=self.config.explore, rng=rng)
 
     def evaluate(self, policy, seed, episodes=1):
         """True return(s) of `policy` from the fixed start, and the transitions seen."""

@@ -20,7 +20,8 @@ import sys
 from tqdm import tqdm  # noqa: E402
 
 from hetpg import domains  # noqa: E402
-from hetpg.cli import flag, non_negative_int, positive_float, positive_int  # noqa: E402
+from hetpg.cli import (flag, non_negative_float, non_negative_int, positive_float,  # noqa: E402
+                       positive_int)
 from hetpg.pg import MODELS, SCHEDULES, STEP_RULES, Config  # noqa: E402
 from hetpg.rollout import MODES  # noqa: E402
 from hetpg.runs import Run, RunDirectoryError  # noqa: E402
@@ -55,6 +56,8 @@ def parser():
     p.add_argument("--rollout", choices=MODES, default=None, help="mean or sample (the domain's: sample on point, mean on usv/auv)")
     p.add_argument("--particles", type=positive_int, default=None, help="sample-mode draws per start (10)")
     p.add_argument("--target", choices=("delta", "absolute"), default=None, help="(delta)")
+    p.add_argument("--explore", type=non_negative_float, default=None,
+                   help="sd of data-collection action noise, fraction of the action half-range")
     p.add_argument("--accumulate", type=flag, default=None, help="keep D_f across updates")
     p.add_argument("--n-samples", type=positive_int, default=None, help="M of Alg. 1 (100)")
     p.add_argument("--tol", type=positive_float, default=None, help="EM tolerance (1e-4)")

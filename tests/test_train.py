@@ -157,3 +157,28 @@ def test_usv_default_step_is_normalized_and_line_searched():
     change = np.linalg.norm(trainer.policy.params - theta)
     assert np.isclose(change, lengths, rtol=1e-9).any() and change == pytest.approx(row["step_norm"])
     assert 0 <= row["closest_distance"] <= row["final_distance"]
+
+
+def test_exploration_noise_has_the_stated_sd_and_stays_in_bounds():
+    import envs
+    from hetpg import domains
+    from hetpg.data import collect
+
+    domain = domains.get("point")
+    policy = domain.make_policy()
+    env = envs.load("point", "navigate", task_kwargs={"random": 0, "start": "uniform"})
+    log = collect(env, domain, policy, 20, explore=0.2, rng=np.random.default_rng(0))
+    noise = log.actions - policy.apply(policy.params[None], log.states[None])[0]
+    inside = np.all(np.abs(log.actions) < 10.0, axis=1)  # rows no clip touched
+    assert np.all(np.abs(log.actions) <= 10.0) and inside.sum() > 350
+    # sd 0.2 * 10 = 2 per action: over >= 700 values the sample sd lies within 15 % of it with
+    # probability > 1 - 1e-6 (sd of s / sigma is 1 / sqrt(2 * 700) = 0.027: 15 % is 5.6 sd).
+    values = noise[inside].ravel()
+    assert abs(values.std() / 2.0 - 1.0) < 0.15 and abs(values.mean()) < 5 * 2.0 / np.sqrt(values.size)
+    quiet = collect(env, domain, policy, 2)
+    np.testing.assert_allclose(quiet.actions,
+                               policy.apply(policy.params[None], quiet.states[None])[0])
+    with pytest.raises(ValueError, match="rng"):
+        collect(env, domain, policy, 1, explore=0.1)
+    with pytest.raises(ValueError, match="explore"):
+        Config(domain="point", explore=-0.1).resolved()
