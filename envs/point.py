@@ -74,6 +74,9 @@ class Navigate(common.Navigate):
     # true-dynamics gradient on 3 of 4 seeds (RMSE of the delta-x mean over [40, 100]^2 about
     # 0.6 m); measurements in the policy-gradient issue's notes. Dynamics are translation
     # invariant, so a model fitted near the beacon also describes the way to the goal.
+    # (Measured without exploration noise; the rest of "the GPs ignored x_dot" was that the
+    # linear policy makes u a linear function of the inputs: see the point defaults in
+    # hetpg/domains.py.)
     STATE_BOX = ((0.0, -10.0, 0.0, -10.0), (60.0, 10.0, 60.0, 10.0))
 
     def set_state(self, physics, state):

@@ -82,7 +82,8 @@ class Navigate(common.Navigate):
     # from the beacon the noise swamps them). Measured, het model, mean rollouts, N = 10, true
     # return at updates 0/10/25/80: seed 0 -18037/-9931/-9844/-9906, seed 1
     # -18037/-12491/-12106/-12113 (hand-tuned about -9090); with the old [0, 140]^2 box seed 0
-    # went -18037/-11452/-26280 (25 updates; seed 1 not measured).
+    # went -18037/-11452/-26280 (25 updates; seed 1 not measured). These numbers predate the
+    # warm-start fix of hetpg.gp and the usv step rule (hetpg/domains.py has today's).
     STATE_BOX = (
         (0.0, 0.0, -np.pi, -MAX_YAW_RATE),
         (60.0, 60.0, np.pi, MAX_YAW_RATE),

@@ -15,11 +15,12 @@ Modes:
             numbers: the same standard-normal draws for every parameter vector, so differences
             between perturbed policies are not swamped by sampling noise; averaged over
             `particles` draws per start state. The point default (10 particles): measured on
-            point, het model, N = 10, 200 updates, true return from the fixed start at updates
-            0/50/100/200: seed 0 sample -6275/-2775/-2312/-2340 vs mean -6275/-9104/-5690/-5245;
-            seed 1 sample -6280/-3863/-2491/-2007 vs mean -6280/-2284/-1882/-2041. Mean is
-            faster on the seed where its model gradient is right, but wanders on seed 0;
-            sample improves on both. (Why is not measured; a guess: sampled rollouts feel the
+            point, het model, N = 10, 200 updates, exploration 0.2, true return from the fixed
+            start at updates 0/50/100/200: seed 0 sample -6275/-3303/-2211/-1733 vs mean
+            -6275/-2472/-2763/-2371; seed 1 sample -6280/-4922/-3956/-2686 vs mean
+            -6280/-6316/-9255/-5691 (final distance to the goal: sample 3.8 and 3.2 m, mean
+            18.5 and 39.9 m). Mean is faster early on seed 0 but ends short on both; sample
+            reaches the goal on both. (Why is not measured; a guess: sampled rollouts feel the
             model's predictive variance, which grows away from the data.) Two seeds only.
 """
 

@@ -119,10 +119,10 @@ def test_script_rejects_bad_arguments_and_bad_directories(tmp_path):
 def test_short_point_training_improves_the_true_return(tmp_path):
     """Fixed seed 0, het model, N = 10, 15 updates: the true return improves on the initial one.
 
-    With the point defaults (sample rollouts, 10 particles; data starts from the [0, 60]^2,
-    +-10 m/s box of envs/point.py). Measured: -6275 initially, a dip to -16084 at update 3,
-    then -4104..-4683 over the last five updates (mean -4459; the bound is -5773). Seed 1 under
-    the same defaults: -6280 -> -4819 at update 25, -2007 at update 200.
+    With the point defaults (sample rollouts, 10 particles, exploration 0.2; data starts from
+    the [0, 60]^2, +-10 m/s box of envs/point.py). Measured: -6275 initially, -4005..-4502 over
+    the last five updates (mean -4313; the bound is -5773). Seed 1 under the same defaults:
+    -6280 -> -2686 at update 200.
     """
     config = Config(domain="point", trajectories=10, updates=15, seed=0)
     run = _finish(runs.Run.create(tmp_path / "run", config))
