@@ -116,17 +116,17 @@ class Config:
     updates: int = None  # U
     seed: int = 0
     beta: float = None
-    # Largest L2 change of theta per update: beta_i grad is scaled down to this length when
-    # longer. Model gradients span orders of magnitude between updates (1e5 to 1e9 measured on
-    # usv), and a fixed beta alone diverges within a few updates; the cap keeps Eq. 5's
-    # direction and its beta where gradients are moderate.
+    # L2 length of theta's change per update, scaled by the schedule like beta: the cap of a
+    # "capped" step (beta_i grad cut to this length when longer), or the length of every
+    # "normalized" step. Model gradients span orders of magnitude between updates (1e1 to 1e9
+    # measured on point and usv), and a fixed beta alone diverged within a few updates.
     max_step: float = None
     # "capped" (beta grad, capped at max_step) or "normalized" (steps of length max_step in the
     # gradient's direction); see parameter_step. None: the domain's default.
     step_rule: str = None
-    # Model line search: 0 takes the step as it is; k > 0 also rolls out theta + step / 2^j for
+    # Model line search: 0 takes the step as it is; k > 0 rolls out theta + step / 2^j for
     # j = 0..k-1 through the same model (one more batched call) and keeps the one with the
-    # highest model return. None: the domain's default.
+    # highest model return (k = 1 only re-evaluates the step itself). None: the domain's default.
     line_search: int = None
     schedule: str = None  # None: the domain's default, else "fixed"
     schedule_decay: float = None  # None: the domain's default, else 50

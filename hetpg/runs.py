@@ -43,13 +43,22 @@ def is_run(path):
     return (pathlib.Path(path) / CONFIG).is_file()
 
 
+# Settings added after runs were first written, with the value that reproduces what those runs
+# did (a missing key must not pick up today's domain default on --resume).
+_LEGACY_DEFAULTS = {"step_rule": "capped", "line_search": 0, "explore": 0.0}
+
+
+def _with_legacy_defaults(values):
+    return {**_LEGACY_DEFAULTS, **values}
+
+
 def read_config(path):
     path = pathlib.Path(path)
     if not is_run(path):
         raise RunDirectoryError(f"{path} is not a hetpg run directory (no {CONFIG})")
     try:
         values = json.loads((path / CONFIG).read_text())
-        return Config(**values)
+        return Config(**_with_legacy_defaults(values))
     except (json.JSONDecodeError, TypeError) as error:
         raise RunDirectoryError(f"{path / CONFIG} is not a valid run config: {error}") from error
 
@@ -170,7 +179,7 @@ class Run:
             state = pickle.load(f)
         if state.get("version") != _CHECKPOINT_VERSION:
             raise RunDirectoryError(f"{checkpoint}: unknown checkpoint version")
-        if state["config"] != dataclasses.asdict(config):
+        if _with_legacy_defaults(state["config"]) != dataclasses.asdict(config):
             raise RunDirectoryError(f"{path}: config.json does not match the checkpoint's config")
         if overrides and "updates" in overrides and overrides["updates"] != config.updates:
             config = dataclasses.replace(config, updates=overrides["updates"])

@@ -57,7 +57,8 @@ def parser():
     p.add_argument("--particles", type=positive_int, default=None, help="sample-mode draws per start (10)")
     p.add_argument("--target", choices=("delta", "absolute"), default=None, help="(delta)")
     p.add_argument("--explore", type=non_negative_float, default=None,
-                   help="sd of data-collection action noise, fraction of the action half-range")
+                   help="sd of data-collection action noise, fraction of the action half-range "
+                        "(point 0.2, else 0)")
     p.add_argument("--accumulate", type=flag, default=None, help="keep D_f across updates")
     p.add_argument("--n-samples", type=positive_int, default=None, help="M of Alg. 1 (100)")
     p.add_argument("--tol", type=positive_float, default=None, help="EM tolerance (1e-4)")

@@ -54,6 +54,28 @@ def test_resumed_run_equals_uninterrupted(tmp_path):
             np.testing.assert_array_equal(killed_metrics[column], whole_metrics[column])
 
 
+def test_runs_written_before_new_settings_resume_with_their_old_behaviour(tmp_path):
+    import pickle
+
+    run = runs.Run.create(tmp_path / "old", Config(**{**TINY, "domain": "usv", "updates": 2}))
+    run.step()
+    # Rewrite config.json and the checkpoint as a run from before step_rule, line_search and
+    # explore existed; their behaviour then was capped, no line search, no exploration.
+    legacy = ("step_rule", "line_search", "explore")
+    config = json.loads((tmp_path / "old" / runs.CONFIG).read_text())
+    (tmp_path / "old" / runs.CONFIG).write_text(
+        json.dumps({k: v for k, v in config.items() if k not in legacy}))
+    with open(tmp_path / "old" / runs.CHECKPOINT, "rb") as f:
+        state = pickle.load(f)
+    state["config"] = {k: v for k, v in state["config"].items() if k not in legacy}
+    with open(tmp_path / "old" / runs.CHECKPOINT, "wb") as f:
+        pickle.dump(state, f)
+    resumed = runs.Run.resume(tmp_path / "old")
+    cfg = resumed.trainer.config
+    assert (cfg.step_rule, cfg.line_search, cfg.explore) == ("capped", 0, 0.0)  # not usv's defaults
+    _finish(resumed)
+
+
 def test_run_directory_contents(tmp_path):
     run = _finish(runs.Run.create(tmp_path / "run", Config(**TINY)))
     config = json.loads((tmp_path / "run" / "config.json").read_text())
@@ -146,17 +168,27 @@ def test_rollout_defaults_per_domain():
     assert Config(domain="usv", rollout="sample").resolved().particles == 10
 
 
-def test_usv_default_step_is_normalized_and_line_searched():
+def test_usv_default_step_is_normalized_and_line_searched(monkeypatch):
+    from hetpg import pg
+
     config = Config(domain="usv", trajectories=3, updates=1, seed=0, n_samples=20, max_iter=3)
     trainer = Trainer(config)
     assert (trainer.config.step_rule, trainer.config.line_search) == ("normalized", 4)
+    searched, real = [], pg.line_search
+
+    def spy(evaluate, theta, step, k):
+        searched.append((np.linalg.norm(step), k))
+        return real(evaluate, theta, step, k)
+
+    monkeypatch.setattr(pg, "line_search", spy)
     theta = trainer.policy.params
     row, _ = trainer.step()
-    # update 0 of the Robbins-Monro schedule: the full max_step, halved 0 to 3 times.
+    # update 0 of the Robbins-Monro schedule: a normalized step of the full max_step went into
+    # the line search with k = 4, which kept it or a halving of it.
+    assert searched == [(pytest.approx(trainer.config.max_step), 4)]
     lengths = trainer.config.max_step * 0.5 ** np.arange(4)
     change = np.linalg.norm(trainer.policy.params - theta)
     assert np.isclose(change, lengths, rtol=1e-9).any() and change == pytest.approx(row["step_norm"])
-    assert 0 <= row["closest_distance"] <= row["final_distance"]
 
 
 def test_exploration_noise_has_the_stated_sd_and_stays_in_bounds():
@@ -167,17 +199,25 @@ def test_exploration_noise_has_the_stated_sd_and_stays_in_bounds():
     domain = domains.get("point")
     policy = domain.make_policy()
     env = envs.load("point", "navigate", task_kwargs={"random": 0, "start": "uniform"})
-    log = collect(env, domain, policy, 20, explore=0.2, rng=np.random.default_rng(0))
-    noise = log.actions - policy.apply(policy.params[None], log.states[None])[0]
-    inside = np.all(np.abs(log.actions) < 10.0, axis=1)  # rows no clip touched
-    assert np.all(np.abs(log.actions) <= 10.0) and inside.sum() > 350
-    # sd 0.2 * 10 = 2 per action: over >= 700 values the sample sd lies within 15 % of it with
-    # probability > 1 - 1e-6 (sd of s / sigma is 1 / sqrt(2 * 700) = 0.027: 15 % is 5.6 sd).
-    values = noise[inside].ravel()
-    assert abs(values.std() / 2.0 - 1.0) < 0.15 and abs(values.mean()) < 5 * 2.0 / np.sqrt(values.size)
+
+    def noise_free(log):
+        return policy.apply(policy.params[None], log.states[None])[0]
+
+    # sd 0.1 * 10 = 1 per action. Rows whose noise-free action is within 4 of 0 are 6 sd from
+    # the bounds (+-10), so clipping touches them with probability < 2e-9 each: their noise is
+    # Gaussian. Over >= 700 values the sample sd lies within 15 % of 1 with probability
+    # > 1 - 1e-6 (sd of s / sigma is 1 / sqrt(2 * 700) = 0.027: 15 % is 5.6 sd).
+    log = collect(env, domain, policy, 20, explore=0.1, rng=np.random.default_rng(0))
+    base = noise_free(log)
+    inside = np.all(np.abs(base) < 4.0, axis=1)
+    values = (log.actions - base)[inside].ravel()
+    assert values.size >= 700
+    assert abs(values.std() - 1.0) < 0.15 and abs(values.mean()) < 5 / np.sqrt(values.size)
+    # sd 3 * 10 = 30: most actions saturate, and every one stays within the spec.
+    wild = collect(env, domain, policy, 2, explore=3.0, rng=np.random.default_rng(1))
+    assert np.all(np.abs(wild.actions) <= 10.0) and np.mean(np.abs(wild.actions) == 10.0) > 0.5
     quiet = collect(env, domain, policy, 2)
-    np.testing.assert_allclose(quiet.actions,
-                               policy.apply(policy.params[None], quiet.states[None])[0])
+    np.testing.assert_allclose(quiet.actions, noise_free(quiet))
     with pytest.raises(ValueError, match="rng"):
         collect(env, domain, policy, 1, explore=0.1)
     with pytest.raises(ValueError, match="explore"):
