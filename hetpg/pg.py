@@ -146,9 +146,10 @@ class Config:
     n_samples: int = 100  # M of Alg. 1
     tol: float = 1e-4  # Sec. 3.1
     # EM iterations per update. The paper caps at 1000 and reports < 10 in most fits; warm
-    # started from the previous update, our EM continues across updates, so 10 per update keeps
-    # a 200-update run within minutes (each metrics row records iterations and convergence).
-    max_iter: int = 10
+    # started from the previous update, our EM continues across updates, so a few per update
+    # keep a 200-update run within minutes (each metrics row records iterations and
+    # convergence). None: the domain's default, else 10.
+    max_iter: int = None
     h_optimize: str = "first"  # hetpg.gp.HeteroscedasticGP: re-maximise theta_h once per fit
     heldout_episodes: int = 1
 
@@ -161,6 +162,7 @@ class Config:
             if key in values and values[key] is None:
                 values[key] = default
         for key, fallback in (("step_rule", "capped"), ("line_search", 0), ("explore", 0.0),
+                              ("max_iter", 10),
                               ("schedule", "fixed"), ("schedule_decay", 50.0)):
             if values[key] is None:
                 values[key] = fallback
