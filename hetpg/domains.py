@@ -38,11 +38,12 @@ plateau where omega is clipped at every visited state (zero gradient, -14705), s
 around -11500 (both measured after the warm-start fix of hetpg.gp, which was the first lever:
 before it the heading model of seed 0 lost its yaw-rate dependence at update 2). With the new
 step both seeds sit at about -9190 from update 3 (closest approach 1-9 m) in the 60-update
-trials; 200 updates: -18037 -> -9155 (seed 0, closest approach 5.3 m), -9127 (seed 1, 3.4 m),
-against about -9090 for a hand-written heading controller. EM iterations per update: 5
-(max_iter), which cut the fit from 4.46 s to about 2.6 s per update with the same outcome:
-200 updates, seed 0 -9157 (closest approach 1.7 m at update 200) and seed 1 SEED1_IT5, against
--9155 and -9127 with 10. No exploration noise (not measured with it). The data-start box is
+trials; 200 updates with 10 EM iterations per update: -18037 -> -9155 (seed 0, closest
+approach 5.3 m), -9127 (seed 1, 3.4 m), against about -9090 for a hand-written heading
+controller. EM iterations per update: 5
+(max_iter), which cut the mean fit from 4.46 s (alone) to 2.6-3.2 s (two runs on two cores)
+per update, with the same outcome: 200 updates, seed 0 -9168 and seed 1 -9165 (closest
+approach 6.3 and 5.6 m at update 200), against -9155 and -9127 (5.3 and 3.4 m) with 10. No exploration noise (not measured with it). The data-start box is
 envs/usv.py's.
 
 AUV: not tuned (beta, max_step, dtheta as for point, capped steps, no exploration); see
