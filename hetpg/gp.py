@@ -301,13 +301,20 @@ def _maximise_evidence(theta0, X, y, fixed_noise, learn_noise, bounds, method, n
                                   output)
         return -lml, -grad
 
+    def _value(theta):
+        """Evidence at a point of the box, without the gradient; -inf where K fails."""
+        try:
+            return _evidence(theta, X, y, fixed_noise, learn_noise, jitter, max_jitter, output,
+                             eval_gradient=False)[0]
+        except np.linalg.LinAlgError:
+            return -np.inf
+
     starts = [np.clip(theta0, lo, hi)]
     if len(extra_starts):
         # Of theta0 and the extra starts, optimise from the one with the highest evidence only
         # (one evaluation each instead of one optimisation each).
         candidates = starts + [np.clip(s, lo, hi) for s in extra_starts]
-        values = [-objective(c)[0] for c in candidates]
-        starts = [candidates[int(np.argmax(values))]]
+        starts = [candidates[int(np.argmax([_value(c) for c in candidates]))]]
     for _ in range(n_restarts):
         # restarts within the central part of the box, where data-scaled optima live
         starts.append(rng.uniform(np.maximum(lo, -2.5), np.minimum(hi, 2.5)))

@@ -36,6 +36,10 @@ from hetpg.rollout import MODES, rollout_returns
 MODELS = ("het", "gp")
 SCHEDULES = ("fixed", "robbins-monro")
 STEP_RULES = ("capped", "normalized")
+# Settings a domain may leave unset, and their value then. Each is also the behaviour from
+# before the setting existed, which is how runs written without it resume (hetpg.runs).
+FALLBACKS = {"step_rule": "capped", "line_search": 0, "explore": 0.0, "max_iter": 10,
+             "schedule": "fixed", "schedule_decay": 50.0}
 
 
 def central_difference_gradient(evaluate, theta, dtheta):
@@ -161,9 +165,7 @@ class Config:
         for key, default in domain.defaults.items():
             if key in values and values[key] is None:
                 values[key] = default
-        for key, fallback in (("step_rule", "capped"), ("line_search", 0), ("explore", 0.0),
-                              ("max_iter", 10),
-                              ("schedule", "fixed"), ("schedule_decay", 50.0)):
+        for key, fallback in FALLBACKS.items():
             if values[key] is None:
                 values[key] = fallback
         if values["rollout"] is None:

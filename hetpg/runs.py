@@ -23,7 +23,7 @@ import pickle
 import numpy as np
 
 from hetpg.data import write_atomic, write_json
-from hetpg.pg import Config, Trainer
+from hetpg.pg import FALLBACKS, Config, Trainer
 from hetpg.policy import policy_from_dict
 
 CONFIG = "config.json"
@@ -43,13 +43,10 @@ def is_run(path):
     return (pathlib.Path(path) / CONFIG).is_file()
 
 
-# Settings added after runs were first written, with the value that reproduces what those runs
-# did (a missing key must not pick up today's domain default on --resume).
-_LEGACY_DEFAULTS = {"step_rule": "capped", "line_search": 0, "explore": 0.0}
-
-
 def _with_legacy_defaults(values):
-    return {**_LEGACY_DEFAULTS, **values}
+    """A saved config with the settings it predates filled by what those runs did
+    (``hetpg.pg.FALLBACKS``), not by today's domain defaults."""
+    return {**FALLBACKS, **values}
 
 
 def read_config(path):
