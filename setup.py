@@ -3,8 +3,8 @@
 The library is an ordinary shared object (not a Python extension module) that MuJoCo loads with
 ``mujoco.mj_loadPluginLibrary``. It links with ``-l:libmujoco.so.<version>`` and no rpath, so it
 records the exact soname as NEEDED and resolves against the copy that ``import mujoco`` already
-loaded (measured: ../shared/reference/mujoco-plugin-build-notes.md); nothing in it depends on the
-path of the isolated build environment.
+loaded (measured: docs/notes/envs.md); nothing in it depends on the path of the isolated build
+environment.
 """
 
 import importlib.metadata

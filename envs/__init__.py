@@ -4,17 +4,15 @@
     env = envs.load("usv", "navigate", task_kwargs={"random": 0})
 
 Importing ``envs`` registers the C plugins ``hetpg.usbl`` and ``hetpg.hydrodynamics`` with MuJoCo
-(once). ``envs.ALL_TASKS`` lists every ``(domain, task)`` pair.
+(once) and, when Gymnasium is installed, the suite's Gymnasium ids (``envs.gym``).
+``envs.ALL_TASKS`` lists every ``(domain, task)`` pair, ``envs.BENCHMARKING`` those tagged
+"benchmarking", as in ``dm_control.suite``. Rendering needs an OpenGL backend chosen by the entry
+point before dm_control is first imported (``MUJOCO_GL``, e.g. ``egl`` without a display).
 """
 
-import os
+import importlib.util
 
-# dm_control chooses its OpenGL backend on import; with no display, EGL (Mesa's llvmpipe on a
-# CPU-only machine) is the one that works. An explicit MUJOCO_GL always wins.
-if "MUJOCO_GL" not in os.environ and not os.environ.get("DISPLAY"):
-    os.environ["MUJOCO_GL"] = "egl"
-
-from envs import _plugins  # noqa: E402
+from envs import _plugins
 
 _plugins.load()
 
@@ -22,9 +20,20 @@ from envs import auv, point, usv  # noqa: E402  (the plugins must be registered 
 
 _DOMAINS = {"point": point, "usv": usv, "auv": auv}
 
-ALL_TASKS = tuple(
-    sorted((domain, task) for domain, module in _DOMAINS.items() for task in module.SUITE)
-)
+
+def _get_tasks(tag):
+    """(domain, task) pairs, sorted; only those tagged `tag` unless `tag` is None."""
+    return tuple(
+        sorted(
+            (domain, task)
+            for domain, module in _DOMAINS.items()
+            for task in (module.SUITE if tag is None else module.SUITE.tagged(tag))
+        )
+    )
+
+
+ALL_TASKS = _get_tasks(tag=None)
+BENCHMARKING = _get_tasks(tag="benchmarking")
 
 
 def load(domain_name, task_name, task_kwargs=None, environment_kwargs=None):
@@ -48,3 +57,8 @@ def load(domain_name, task_name, task_kwargs=None, environment_kwargs=None):
     if environment_kwargs is not None:
         kwargs["environment_kwargs"] = environment_kwargs
     return suite[task_name](**kwargs)
+
+
+# Gymnasium 1.x discovers no plugins, so an installed Gymnasium learns the ids here.
+if importlib.util.find_spec("gymnasium") is not None:
+    from envs import gym  # noqa: E402,F401

@@ -25,7 +25,7 @@ CONTROL_TIMESTEP = 0.2  # Delta [s]
 HORIZON = 100  # T control steps
 _DEFAULT_TIME_LIMIT = CONTROL_TIMESTEP * HORIZON
 
-# The paper's constants in its notation (../shared/reference/auv-videoray-pro3.md).
+# The paper's constants in its notation; their source: docs/notes/envs.md.
 COEFFICIENTS = dict(
     a1=-3.119, a2=-0.4897, a3=-3.113,
     b1=0.3207, b2=-0.9702, b3=-5.079,
@@ -43,7 +43,7 @@ def get_model_and_assets():
 
 @SUITE.add("benchmarking")
 def navigate(time_limit=_DEFAULT_TIME_LIMIT, random=None, environment_kwargs=None, start="fixed"):
-    """Navigate from (40, 40, 0) to (100, 100, 100) m in T = 100 steps of 0.2 s."""
+    """The paper's task: from ``Navigate.START`` to ``Navigate.GOAL`` in ``HORIZON`` steps."""
     physics = Physics.from_xml_string(*get_model_and_assets())
     task = Navigate(start=start, random=random)
     return common.make_environment(physics, task, time_limit, CONTROL_TIMESTEP, environment_kwargs)

@@ -3,15 +3,17 @@
 Each domain module (``point.py``, ``usv.py``, ``auv.py``) reads top-down like dm_control's suite:
 constants, ``get_model_and_assets()``, the tagged ``navigate`` factory, the ``Physics`` subclass,
 the ``Task`` subclass. What they share lives here: the asset dictionary of ``models/common``, one
-``make_environment`` helper instead of three copies of the factory body, the per-episode reseeding
-of the USBL noise stream, and the :class:`Navigate` task of the paper (Sec. 3.1).
+``make_environment`` helper instead of three copies of the factory body, the USBL helpers (the
+per-episode reseeding of its noise stream and the noise parameters a model's sensor is configured
+with) and the :class:`Navigate` task of the paper (Sec. 3.1).
 """
 
 import collections
 import pathlib
 
+import mujoco
 import numpy as np
-from dm_control import mujoco
+from dm_control import mujoco as dm_mujoco
 from dm_control.rl import control
 from dm_control.suite import base
 from dm_env import specs
@@ -27,6 +29,7 @@ MODELS_DIR = _INSTALLED_MODELS if (_INSTALLED_MODELS / "point.xml").exists() els
 REWARD_WEIGHT = -0.1
 
 USBL_SENSOR = "usbl"
+GOAL_SITE = "goal"
 # Largest seed of the plugin's counter-based stream: seeds are exact integers in a double.
 USBL_SEED_LIMIT = 2**53
 
@@ -88,6 +91,105 @@ def reseed_usbl(physics, seed):
     physics.data.plugin_state[address + 1] = 0
 
 
+def _mj_model(model):
+    """The ``mujoco.MjModel`` of an MjModel, a dm_control model wrapper or a dm_control Physics."""
+    if isinstance(model, mujoco.MjModel):
+        return model
+    inner = getattr(model, "model", model)  # a Physics holds its model wrapper in .model
+    ptr = getattr(inner, "ptr", None)
+    if isinstance(ptr, mujoco.MjModel):
+        return ptr
+    raise TypeError(
+        f"model: expected a mujoco.MjModel or a dm_control Physics, got {type(model).__name__}"
+    )
+
+
+def _model_name(model):
+    return bytes(model.names).split(b"\0", 1)[0].decode()
+
+
+def plugin_config(model, instance):
+    """{attribute: value text} of plugin instance `instance`, defaults filled in, declared order.
+
+    `model`: a ``mujoco.MjModel`` or a dm_control ``Physics``. MuJoCo stores an instance's config
+    as one NUL-terminated value per declared attribute (empty when the XML omits it) from
+    ``plugin_attr[plugin_attradr[instance]]`` on; the declared names and defaults come from the
+    plugin library itself (:func:`envs._plugins.attributes`).
+    """
+    model = _mj_model(model)
+    if not 0 <= instance < model.nplugin:
+        raise ValueError(
+            f"instance: model {_model_name(model)!r} has {model.nplugin} plugin instances, "
+            f"got {instance}"
+        )
+    slot = int(model.plugin[instance])
+    names = [name for name in _plugins.PLUGIN_NAMES if _plugins.slot(name) == slot]
+    if not names:
+        raise ValueError(
+            f"instance: plugin instance {instance} of model {_model_name(model)!r} is none of "
+            f"{_plugins.PLUGIN_NAMES}"
+        )
+    declared = _plugins.attributes(names[0])
+    start = int(model.plugin_attradr[instance])
+    values = bytes(model.plugin_attr[start:]).split(b"\0")[: len(declared)]
+    return {
+        name: value.decode().strip() or default
+        for (name, default), value in zip(declared, values)
+    }
+
+
+def usbl_instance(model):
+    """(sensor id, plugin instance) of the model's one hetpg.usbl sensor; ValueError otherwise."""
+    model = _mj_model(model)
+    slot = _plugins.slot(_plugins.USBL_PLUGIN)
+    found = [
+        (sensor, int(model.sensor_plugin[sensor]))
+        for sensor in range(model.nsensor)
+        if model.sensor_type[sensor] == mujoco.mjtSensor.mjSENS_PLUGIN
+        and model.plugin[model.sensor_plugin[sensor]] == slot
+    ]
+    if len(found) != 1:
+        names = [mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_SENSOR, s) for s, _ in found]
+        raise ValueError(
+            f"model {_model_name(model)!r}: expected one {_plugins.USBL_PLUGIN} sensor, "
+            f"found {len(found)} {names}"
+        )
+    return found[0]
+
+
+def usbl_noise_parameters(model):
+    """(alpha_a [m], alpha_x [1/m^2]) of the model's hetpg.usbl sensor, as configured (Sec. 3.1).
+
+    `model`: a ``mujoco.MjModel`` or a dm_control ``Physics``. An attribute the XML omits takes the
+    plugin's default. ValueError when the model has no (or several) hetpg.usbl sensors or a value
+    is not a number.
+    """
+    model = _mj_model(model)
+    sensor, instance = usbl_instance(model)
+    config = plugin_config(model, instance)
+    parameters = []
+    for name in ("alpha_a", "alpha_x"):
+        try:
+            parameters.append(float(config[name]))
+        except ValueError:
+            sensor_name = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_SENSOR, sensor)
+            raise ValueError(
+                f"model {_model_name(model)!r}, sensor {sensor_name!r}: {_plugins.USBL_PLUGIN} "
+                f"attribute {name!r} is not a number: {config[name]!r}"
+            ) from None
+    return tuple(parameters)
+
+
+def usbl_noise_sd(r, alpha_a, alpha_x):
+    """USBL noise standard deviation sigma(r) = alpha_a exp(alpha_x r^2) [m] (Sec. 3.1).
+
+    r: (...,) horizontal distance transponder-beacon [m]; alpha_a, alpha_x: scalars (or arrays
+    broadcasting with r)  ->  (...,).
+    """
+    r = np.asarray(r, dtype=np.float64)
+    return alpha_a * np.exp(alpha_x * r * r)
+
+
 def check_action(action, spec):
     """Raises ValueError for non-finite or mis-shaped actions; clips the rest to `spec`.
 
@@ -102,7 +204,7 @@ def check_action(action, spec):
     return np.clip(action, spec.minimum, spec.maximum)
 
 
-class Physics(mujoco.Physics):
+class Physics(dm_mujoco.Physics):
     """Getters shared by every marine robot; domains add their own state getters."""
 
     def usbl(self):
@@ -115,7 +217,7 @@ class Physics(mujoco.Physics):
 
     def goal_position(self):
         """Position of the goal site in the world frame (3,)."""
-        return self.named.data.site_xpos["goal"].copy()
+        return self.named.data.site_xpos[GOAL_SITE].copy()
 
 
 class Navigate(base.Task):
@@ -123,8 +225,9 @@ class Navigate(base.Task):
 
     Subclasses set ``START`` (the paper's fixed start state), ``STATE_BOX`` (low and high corners
     of the box that ``start="uniform"`` draws from, in the domain's true-state coordinates) and
-    implement ``set_state``, ``position`` (the rewarded coordinates of the true state) and
-    ``get_observation``.
+    ``GOAL`` (the rewarded goal position; the task writes it into the model's goal site, whose
+    XML position is a placeholder), and implement ``set_state`` and ``get_observation``; their
+    Physics implements ``position`` (the rewarded coordinates of the true state).
     """
 
     START = None
@@ -139,11 +242,8 @@ class Navigate(base.Task):
         self._action_spec = None
         super().__init__(random=random)
 
-    @property
-    def start(self):
-        return self._start
-
     def initialize_episode(self, physics):
+        self.place_goal(physics)
         if self._start == "fixed":
             state = np.array(self.START, dtype=np.float64)
         else:
@@ -154,6 +254,15 @@ class Navigate(base.Task):
         # The spec is fixed per model; building it every step cost a quarter of env.step.
         self._action_spec = self.action_spec(physics)
         super().initialize_episode(physics)
+
+    def place_goal(self, physics):
+        """Writes GOAL into the goal site's position (the coordinates GOAL has; the rest stay)."""
+        goal = np.asarray(self.GOAL, dtype=np.float64)
+        site = physics.model.name2id(GOAL_SITE, "site")
+        physics.model.site_pos[site, : goal.size] = goal
+        # The compiler marks a site at its body's origin as "same frame as the body", and MuJoCo
+        # then ignores site_pos: the XML placeholder is at the origin.
+        physics.model.site_sameframe[site] = mujoco.mjtSameFrame.mjSAMEFRAME_NONE
 
     def set_state(self, physics, state):
         raise NotImplementedError

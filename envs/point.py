@@ -33,7 +33,7 @@ def get_model_and_assets():
 
 @SUITE.add("benchmarking")
 def navigate(time_limit=_DEFAULT_TIME_LIMIT, random=None, environment_kwargs=None, start="fixed"):
-    """Navigate from (40, 40) to (100, 100) m in T = 20 steps of 0.5 s."""
+    """The paper's task: from ``Navigate.START`` to ``Navigate.GOAL`` in ``HORIZON`` steps."""
     physics = Physics.from_xml_string(*get_model_and_assets())
     task = Navigate(start=start, random=random)
     return common.make_environment(physics, task, time_limit, CONTROL_TIMESTEP, environment_kwargs)
@@ -61,22 +61,8 @@ class Navigate(common.Navigate):
 
     START = (40.0, 0.0, 40.0, 0.0)
     GOAL = (100.0, 100.0)
-    # (x, x_dot, y, y_dot) of Alg. 2's uniform data starts. Positions over the low-noise square
-    # [0, 60]^2 around the beacon (it holds the fixed start (40, 40); USBL sd sigma(r) <= 2.1 m
-    # there, against 7.4 m at the goal and 50 m at the old box's far corner (140, 140)),
-    # velocities over [-10, 10] m/s (the action range, and the speeds a good policy reaches).
-    # Why: the model target x_{t+1} - x_t is a difference of two noisy USBL fixes, and the
-    # signal it must learn (0.5 x_dot + 0.2625 u_x) is small. With the old box
-    # (0..140 m, +-5 m/s) the delta-x targets had sd 8.3 m against 2.0 m of signal; the fitted
-    # GPs ignored x_dot, their model gradient at the initial policy pointed away from the
-    # true-dynamics gradient (cosine 0.92, -0.24, -0.43 on seeds 0-2) and training degraded on
-    # seed 1. With this box the het model's gradient has cosine 0.98-1.0 with the
-    # true-dynamics gradient on 3 of 4 seeds (RMSE of the delta-x mean over [40, 100]^2 about
-    # 0.6 m); measurements in the policy-gradient issue's notes. Dynamics are translation
-    # invariant, so a model fitted near the beacon also describes the way to the goal.
-    # (Measured without exploration noise; the rest of "the GPs ignored x_dot" was that the
-    # linear policy makes u a linear function of the inputs: see the point defaults in
-    # hetpg/domains.py.)
+    # (x, x_dot, y, y_dot) of Alg. 2's uniform data starts: positions near the beacon, where the
+    # USBL noise is small enough for the GPs to learn the dynamics (docs/notes/envs.md).
     STATE_BOX = ((0.0, -10.0, 0.0, -10.0), (60.0, 10.0, 60.0, 10.0))
 
     def set_state(self, physics, state):

@@ -38,7 +38,7 @@ def get_model_and_assets():
 
 @SUITE.add("benchmarking")
 def navigate(time_limit=_DEFAULT_TIME_LIMIT, random=None, environment_kwargs=None, start="fixed"):
-    """Navigate from (40, 40) m, heading east, to (100, 100) m in T = 40 steps of 0.5 s."""
+    """The paper's task: from ``Navigate.START`` to ``Navigate.GOAL`` in ``HORIZON`` steps."""
     physics = Physics.from_xml_string(*get_model_and_assets())
     task = Navigate(start=start, random=random)
     return common.make_environment(physics, task, time_limit, CONTROL_TIMESTEP, environment_kwargs)
@@ -76,14 +76,8 @@ class Navigate(common.Navigate):
 
     START = (40.0, 40.0, 0.0, 0.0)
     GOAL = (100.0, 100.0)
-    # (x, y, theta, theta_dot) of Alg. 2's uniform data starts: positions over the low-noise
-    # square [0, 60]^2 around the beacon (it holds the fixed start (40, 40)), as for the point
-    # robot (see envs/point.py: the model targets are differences of noisy USBL fixes, and far
-    # from the beacon the noise swamps them). Measured, het model, mean rollouts, N = 10, true
-    # return at updates 0/10/25/80: seed 0 -18037/-9931/-9844/-9906, seed 1
-    # -18037/-12491/-12106/-12113 (hand-tuned about -9090); with the old [0, 140]^2 box seed 0
-    # went -18037/-11452/-26280 (25 updates; seed 1 not measured). These numbers predate the
-    # warm-start fix of hetpg.gp and the usv step rule (hetpg/domains.py has today's).
+    # (x, y, theta, theta_dot) of Alg. 2's uniform data starts: positions near the beacon, as for
+    # the point robot (docs/notes/envs.md), any heading, yaw rates within the command range.
     STATE_BOX = (
         (0.0, 0.0, -np.pi, -MAX_YAW_RATE),
         (60.0, 60.0, np.pi, MAX_YAW_RATE),

@@ -26,6 +26,11 @@
 
   <option timestep="0.025" integrator="Euler"/>
 
+  <!-- The arena's centre and size, as compiled from beacon, water and goal: MuJoCo scales the
+       clip planes and haze of every view by extent, so it is pinned rather than derived from
+       whatever the model holds (the goal site's position is a placeholder). -->
+  <statistic center="47.745 47.745 -0.6" extent="104.51"/>
+
   <default>
     <joint damping="0" armature="0" frictionloss="0" limited="false"/>
     <geom contype="0" conaffinity="0"/>
@@ -35,7 +40,8 @@
 
   <worldbody>
     <geom name="water" type="plane" size="200 200 0.1" pos="60 60 -0.6" material="water"/>
-    <site name="goal" pos="100 100 0" size="2 2 0.05" type="cylinder" material="goal"/>
+    <!-- A placeholder position: the task writes Navigate.GOAL (envs/point.py) here. -->
+    <site name="goal" pos="0 0 0" size="2 2 0.05" type="cylinder" material="goal"/>
     <body name="robot" pos="0 0 0">
       <inertial pos="0 0 0" mass="1" diaginertia="0.1 0.1 0.1"/>
       <joint name="x" type="slide" axis="1 0 0"/>

@@ -33,6 +33,26 @@
 
   <option timestep="0.01" integrator="Euler"/>
 
+  <!-- The arena's centre and size, as compiled from beacon, water and goal: MuJoCo scales the
+       clip planes and haze of every view by extent, so it is pinned rather than derived from
+       whatever the model holds (the goal site's position is a placeholder). -->
+  <statistic center="47.745 47.745 -0.4" extent="104.51"/>
+
+  <asset>
+    <!-- Convex hulls of these points: x forward, y left, z up; the water is at z = -0.4. -->
+    <mesh name="usv_hull"
+          vertex="-1.0 0.42 0.05   -1.0 -0.42 0.05   0.25 0.42 0.05   0.25 -0.42 0.05
+                  0.8 0.24 0.05    0.8 -0.24 0.05    1.15 0 0.1
+                  -1.0 0.36 -0.35  -1.0 -0.36 -0.35  0.25 0.34 -0.35  0.25 -0.34 -0.35
+                  0.75 0.12 -0.3   0.75 -0.12 -0.3
+                  -1.0 0 -0.5      0.55 0 -0.5      0.95 0 -0.2"/>
+    <mesh name="usv_deck"
+          vertex="-0.98 0.38 0.05  -0.98 -0.38 0.05  0.25 0.38 0.05  0.25 -0.38 0.05
+                  0.78 0.2 0.05    0.78 -0.2 0.05    1.08 0 0.08
+                  -0.98 0.38 0.1   -0.98 -0.38 0.1   0.25 0.38 0.1   0.25 -0.38 0.1
+                  0.78 0.2 0.1     0.78 -0.2 0.1     1.08 0 0.12"/>
+  </asset>
+
   <default>
     <joint damping="0" armature="0" frictionloss="0" limited="false"/>
     <geom contype="0" conaffinity="0"/>
@@ -42,17 +62,28 @@
 
   <worldbody>
     <geom name="water" type="plane" size="200 200 0.1" pos="60 60 -0.4" material="water"/>
-    <site name="goal" pos="100 100 0" size="2 2 0.05" type="cylinder" material="goal"/>
+    <!-- A placeholder position: the task writes Navigate.GOAL (envs/usv.py) here. -->
+    <site name="goal" pos="0 0 0" size="2 2 0.05" type="cylinder" material="goal"/>
     <body name="usv" pos="0 0 0">
       <inertial pos="0 0 0" mass="100" diaginertia="10 40 40"/>
       <joint name="x" type="slide" axis="1 0 0"/>
       <joint name="y" type="slide" axis="0 1 0"/>
       <joint name="yaw" type="hinge" axis="0 0 1"/>
-      <geom name="hull" type="box" size="1.0 0.4 0.25" material="hull"/>
-      <geom name="bow" type="cylinder" fromto="1.0 0 0 1.0 0 0.0001" size="0.4" material="hull"
-            euler="0 0 0"/>
-      <geom name="cabin" type="box" pos="-0.2 0 0.4" size="0.4 0.3 0.15" material="hull_dark"/>
-      <geom name="propeller" type="cylinder" fromto="-1.0 0 -0.1 -1.15 0 -0.1" size="0.15"
+      <!-- Visual only (no contacts, and the inertial above sets mass and inertia): a V-bottomed
+           hull with a pointed bow and its waterline at the water's surface, a low deck, a
+           steering console with a GNSS mast, an outboard motor. -->
+      <geom name="hull" type="mesh" mesh="usv_hull" material="hull"/>
+      <geom name="deck" type="mesh" mesh="usv_deck" material="deck"/>
+      <geom name="console" type="box" pos="-0.25 0 0.22" size="0.16 0.2 0.12" material="hull_dark"/>
+      <geom name="windscreen" type="box" pos="-0.07 0 0.3" size="0.015 0.2 0.08" euler="0 -25 0"
+            material="glass"/>
+      <geom name="mast" type="cylinder" fromto="-0.35 0 0.34 -0.35 0 0.75" size="0.02"
+            material="thruster"/>
+      <geom name="gnss" type="cylinder" fromto="-0.35 0 0.75 -0.35 0 0.79" size="0.07"
+            material="deck"/>
+      <geom name="outboard" type="box" pos="-1.08 0 -0.05" size="0.07 0.08 0.22"
+            material="thruster"/>
+      <geom name="propeller" type="cylinder" fromto="-1.0 0 -0.42 -1.2 0 -0.42" size="0.1"
             material="thruster"/>
       <site name="thruster" pos="-1.0 0 0" size="0.05"/>
       <site name="transponder" pos="0 0 -0.3" size="0.2" material="transponder"/>

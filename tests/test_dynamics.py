@@ -21,6 +21,7 @@ comparison flags deliberately wrong models, so the 2 % bound can actually fail.
 import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
+from scipy.optimize import fsolve
 
 import envs
 from envs import auv, point, usv
@@ -76,7 +77,7 @@ def _point_position_gain(env):
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
-def test_point_velocity_recursion_is_exact_and_position_update_is_documented(seed):
+def test_point_velocity_is_the_papers_recursion_and_position_gains_the_euler_term(seed):
     env = envs.load("point", "navigate", task_kwargs={"random": seed})
     spec = env.action_spec()
     actions = _random_actions(spec, point.HORIZON, seed)
@@ -140,9 +141,14 @@ def _usv_relative_error(states, paper):
     return np.linalg.norm(states[-1, :2] - paper[-1, :2]) / _path_length(states[:, :2])
 
 
-def test_usv_lag_factor_is_one_sixth():
-    # Paper: tau = 3 with Delta = 0.5 s gives Delta / tau = 1/6 of the rate error per step.
-    assert usv.CONTROL_TIMESTEP / usv.LAG_TAU == pytest.approx(1.0 / 6.0, abs=1e-15)
+def test_usv_yaw_rate_loses_one_sixth_of_its_error_per_step():
+    """The paper's lag, Delta / tau = 0.5 / 3: a held omega is approached as 1 - (5/6)^k."""
+    omega = 0.8 * usv.MAX_YAW_RATE
+    actions = np.full((usv.HORIZON, 1), omega)
+    _, states, _ = _rollout("usv", actions)
+    steps = np.arange(usv.HORIZON + 1)
+    expected = omega * (1.0 - (5.0 / 6.0) ** steps)
+    np.testing.assert_allclose(states[:, 3], expected, rtol=0, atol=1e-9)
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
@@ -260,13 +266,43 @@ def _auv_relative_error(states, reference):
     return error / _path_length(states[:, :3])
 
 
-def test_auv_coefficients_are_the_videoray_constants():
-    assert auv.COEFFICIENTS == dict(
-        a1=-3.119, a2=-0.4897, a3=-3.113,
-        b1=0.3207, b2=-0.9702, b3=-5.079,
-        c1=-0.9367, c2=-6.673,
-        d1=-1.949, d2=-38.14,
-    )
+# Wang and Clark's VideoRay Pro III coefficients in their own form (docs/notes/envs.md): added
+# mass or inertia, linear and quadratic drag per axis; the paper's a..d are ratios of these.
+_VIDEORAY = dict(
+    surge=(1.94, -0.95, -6.04), sway=(6.05, -5.87, -30.73),
+    heave=(3.95, -3.70, -26.36), yaw=(1.18e-2, -0.023, -0.45),
+)
+
+
+def _videoray_steady_state(u_f, u_v, u_d):
+    """(u, v, w, r) at which the source's model is at rest under constant paper inputs."""
+    (xm, xu, xuu), (ym, yv, yvv) = _VIDEORAY["surge"], _VIDEORAY["sway"]
+    (zm, zw, zww), (nm, nr, nrr) = _VIDEORAY["heave"], _VIDEORAY["yaw"]
+
+    def residual(nu):
+        u, v, w, r = nu
+        return [
+            -ym * v * r + xu * u + xuu * u * abs(u) + xm * u_f,
+            xm * u * r + yv * v + yvv * v * abs(v),
+            zw * w + zww * w * abs(w) + zm * u_v,
+            nr * r + nrr * r * abs(r) + nm * u_d,
+        ]
+
+    steady, _, converged, message = fsolve(residual, [0.3, 0.0, 0.3, 0.1], xtol=1e-14,
+                                           full_output=True)
+    assert converged == 1, message
+    return steady
+
+
+def test_auv_steady_turn_is_the_videoray_models():
+    """Held inputs drive the simulated AUV to the source model's steady surge, sway, heave and
+    yaw rate (all four coefficient rows, the couplings through the turn). The paper's a..d are
+    those coefficients' ratios rounded to four digits: measured agreement 2.4e-4 (sway) or
+    better; the terminal surge speed is 0.329 m/s."""
+    action = (0.5, 1.0, 0.5)
+    _, states, _ = _rollout("auv", np.tile(action, (auv.HORIZON, 1)))
+    simulated = states[-1, [6, 7, 8, 11]]  # (u, v, w, r), 20 s in: time constants are <= 1 s
+    np.testing.assert_allclose(simulated, _videoray_steady_state(*action), rtol=1e-3)
 
 
 @pytest.mark.parametrize("seed, hold", [(0, 1), (1, 1), (2, 1), (0, 5)])

@@ -19,6 +19,16 @@ def test_all_tasks_lists_every_domain():
     assert sorted(TASKS) == [("auv", "navigate"), ("point", "navigate"), ("usv", "navigate")]
 
 
+def test_benchmarking_lists_the_tasks_tagged_benchmarking():
+    tagged = [
+        (domain, task) for domain, module in MODULES.items()
+        for task in module.SUITE.tagged("benchmarking")
+    ]
+    assert envs.BENCHMARKING == tuple(sorted(tagged))
+    assert set(envs.BENCHMARKING) <= set(envs.ALL_TASKS)
+    assert envs.BENCHMARKING  # every domain's navigate task is a benchmark
+
+
 def test_unknown_names_list_the_known_ones():
     with pytest.raises(ValueError, match=r"domain_name.*'auv', 'point', 'usv'"):
         envs.load("submarine", "navigate")
@@ -130,6 +140,27 @@ def test_reward_is_minus_tenth_squared_goal_distance(domain, task):
 
 
 @pytest.mark.parametrize("domain, task", TASKS)
+def test_the_task_places_the_goal_site(domain, task):
+    """Navigate.GOAL is the one source: another GOAL moves the rendered goal and the reward."""
+    module = MODULES[domain]
+    goal = np.array([20.0, -30.0, 5.0])[: len(module.Navigate.GOAL)]
+
+    class Elsewhere(module.Navigate):
+        GOAL = tuple(goal)
+
+    physics = module.Physics.from_xml_string(*module.get_model_and_assets())
+    env = common.make_environment(physics, Elsewhere(random=0), 5.0, module.CONTROL_TIMESTEP, None)
+    env.reset()
+    site = env.physics.goal_position()
+    np.testing.assert_array_equal(site[: len(goal)], goal)
+    placeholder = env.physics.named.model.site_pos["goal"][len(goal):]
+    np.testing.assert_array_equal(site[len(goal):], placeholder)
+    timestep = env.step(np.zeros(env.action_spec().shape))
+    error = env.physics.position() - goal
+    assert timestep.reward == pytest.approx(-0.1 * error @ error, rel=1e-12)
+
+
+@pytest.mark.parametrize("domain, task", TASKS)
 def test_observations_do_not_share_memory_between_steps(domain, task):
     env = envs.load(domain, task, task_kwargs={"random": 0})
     first = env.reset().observation
@@ -151,7 +182,7 @@ def test_usbl_observation_is_noisy_true_position(domain, task):
     errors = np.array(errors)
     np.testing.assert_array_equal(errors[:, 2], 0.0)
     radius = np.hypot(*env.physics.transponder_position()[:2])
-    sd = np.exp(1e-4 * radius**2)
+    sd = common.usbl_noise_sd(radius, *common.usbl_noise_parameters(env.physics))
     # 80 draws of N(0, sd^2): the sample sd lies in [0.6, 1.5] sd with probability > 1 - 1e-6.
     assert 0.6 * sd < errors[:, :2].std() < 1.5 * sd
 
@@ -231,7 +262,7 @@ def test_plugin_library_loads_once_and_version_is_checked():
     assert _plugins._version_string(mujoco.mj_version()) == mujoco.__version__
 
 
-def test_state_box_is_documented_for_every_domain():
+def test_state_box_spans_the_fixed_start_in_every_domain():
     for module in MODULES.values():
         low, high = module.Navigate.STATE_BOX
         assert len(low) == len(high) == len(module.Navigate.START)
@@ -263,3 +294,21 @@ def test_missing_plugin_library_is_a_clear_error(monkeypatch, tmp_path):
     monkeypatch.setattr(_plugins, "__file__", str(tmp_path / "_plugins.py"))
     with pytest.raises(_plugins.PluginLibraryError, match="not built.*pip install"):
         _plugins.library_path()
+
+
+def test_import_sets_no_rendering_backend_and_stepping_needs_none():
+    """Library modules change no process state: the entry point chooses MUJOCO_GL."""
+    import os
+    import subprocess
+    import sys
+
+    script = (
+        "import os, envs\n"
+        "assert 'MUJOCO_GL' not in os.environ, os.environ['MUJOCO_GL']\n"
+        "env = envs.load('usv', 'navigate', task_kwargs={'random': 0})\n"
+        "env.reset(); env.step([0.1])\n"
+    )
+    environ = {k: v for k, v in os.environ.items() if k not in ("MUJOCO_GL", "DISPLAY")}
+    result = subprocess.run([sys.executable, "-c", script], env=environ, capture_output=True,
+                            text=True, timeout=120)
+    assert result.returncode == 0, result.stderr

@@ -1,11 +1,13 @@
 """The hetpg.usbl sensor plugin: its noise is what it claims, its stream is reproducible.
 
 Statistical checks use exact sampling distributions of Gaussian samples. Each check is made at
-confidence 1 - 1e-6 (two-sided), so with about thirty of them the whole file fails by chance with
-probability below 1e-4; the sample sizes make a 10 % error in sigma fail with certainty.
+confidence 1 - 1e-6 (two-sided), so with about a hundred of them the whole file fails by chance
+with probability about 1e-4 (the seeds are fixed, so it passes or fails the same every run); the
+sample sizes make a 10 % error in sigma fail, which a test shows on a plugin configured 10 % off.
 """
 
 import copy
+import re
 
 import mujoco
 import numpy as np
@@ -14,13 +16,14 @@ from scipy import stats
 
 import envs
 from envs import common
+from envs._plugins import USBL_PLUGIN
 
 FAILURE_PROBABILITY = 1e-6
 SAMPLES = 4000
 
 XML = """
 <mujoco>
-  <extension><plugin plugin="hetpg.usbl"/></extension>
+  <extension><plugin plugin="{plugin}"/></extension>
   <worldbody>
     <site name="beacon" pos="{beacon}"/>
     <body name="vehicle" mocap="true" pos="0 0 0">
@@ -29,7 +32,7 @@ XML = """
     </body>
   </worldbody>
   <sensor>
-    <plugin name="usbl" plugin="hetpg.usbl" objtype="{objtype}" objname="{objname}">{config}</plugin>
+    <plugin name="usbl" plugin="{plugin}" objtype="{objtype}" objname="{objname}">{config}</plugin>
   </sensor>
 </mujoco>
 """
@@ -38,7 +41,9 @@ XML = """
 def make_model(config=None, objtype="site", objname="transponder", beacon="0 0 0"):
     config = "".join(f'<config key="{k}" value="{v}"/>' for k, v in (config or {}).items())
     return mujoco.MjModel.from_xml_string(
-        XML.format(config=config, objtype=objtype, objname=objname, beacon=beacon)
+        XML.format(
+            plugin=USBL_PLUGIN, config=config, objtype=objtype, objname=objname, beacon=beacon
+        )
     )
 
 
@@ -56,44 +61,62 @@ def sigma(r, alpha_a=1.0, alpha_x=1e-4):
     return alpha_a * np.exp(alpha_x * r**2)
 
 
-@pytest.mark.parametrize("radius", [0.0, 40.0, 100.0, 160.0])
-@pytest.mark.parametrize("alpha_a, alpha_x", [(1.0, 1e-4), (0.3, 5e-5)])
-def test_noise_matches_sigma_of_r(radius, alpha_a, alpha_x):
-    model = make_model({"alpha_a": alpha_a, "alpha_x": alpha_x, "seed": 7})
-    data = mujoco.MjData(model)
-    angle = 0.7
-    position = np.array([radius * np.cos(angle), radius * np.sin(angle), -12.5])
-    readings = sample(model, data, position, SAMPLES)
-    expected_sd = sigma(radius, alpha_a, alpha_x)
-    noise = readings[:, :2] - position[:2]
+def noise_check_failures(noise, expected_sd):
+    """The checks that reject `noise` (n, 2) as i.i.d. N(0, expected_sd^2) pairs; [] if none does.
 
-    # Depth is exact, bit for bit.
-    np.testing.assert_array_equal(readings[:, 2], position[2])
-
-    n = SAMPLES
+    Each check has false-rejection probability FAILURE_PROBABILITY under the hypothesis.
+    """
+    n = len(noise)
+    z = stats.norm.ppf(1 - FAILURE_PROBABILITY / 2)
+    failures = []
     for axis in range(2):
         values = noise[:, axis]
         # (n - 1) s^2 / sigma^2 ~ chi2(n - 1).
         statistic = (n - 1) * values.var(ddof=1) / expected_sd**2
         low = stats.chi2.ppf(FAILURE_PROBABILITY / 2, n - 1)
         high = stats.chi2.ppf(1 - FAILURE_PROBABILITY / 2, n - 1)
-        assert low < statistic < high, (axis, values.std(ddof=1), expected_sd)
+        if not low < statistic < high:
+            sd = values.std(ddof=1)
+            failures.append(f"sd of axis {axis}: {sd:.4g}, expected {expected_sd:.4g}")
         # Unbiased: sqrt(n) mean / sigma ~ N(0, 1).
-        z = stats.norm.ppf(1 - FAILURE_PROBABILITY / 2)
-        assert abs(values.mean()) < z * expected_sd / np.sqrt(n)
+        if not abs(values.mean()) < z * expected_sd / np.sqrt(n):
+            failures.append(f"mean of axis {axis}: {values.mean():.4g}")
     # Gaussian, and the two axes independent.
-    assert stats.kstest(noise.ravel() / expected_sd, "norm").pvalue > FAILURE_PROBABILITY
+    if not stats.kstest(noise.ravel() / expected_sd, "norm").pvalue > FAILURE_PROBABILITY:
+        failures.append("not Gaussian")
     correlation = np.corrcoef(noise[:, 0], noise[:, 1])[0, 1]
     # Fisher z of a zero correlation is N(0, 1 / (n - 3)).
-    assert abs(np.arctanh(correlation)) * np.sqrt(n - 3) < stats.norm.ppf(1 - FAILURE_PROBABILITY / 2)
+    if not abs(np.arctanh(correlation)) * np.sqrt(n - 3) < z:
+        failures.append(f"axes correlated: {correlation:.4g}")
+    return failures
 
 
-def test_ten_percent_sigma_error_would_fail():
-    """The chi-square bound above rejects a noise 10 % off sigma: the test has teeth."""
-    n = SAMPLES
-    ratio_bound = np.sqrt(stats.chi2.ppf(1 - FAILURE_PROBABILITY / 2, n - 1) / (n - 1))
-    assert ratio_bound < 1.1
-    assert np.sqrt(stats.chi2.ppf(FAILURE_PROBABILITY / 2, n - 1) / (n - 1)) > 0.9
+def planar_noise(model, radius, n=SAMPLES, angle=0.7, depth=-12.5):
+    """(readings (n, 3), noise (n, 2)) with the transponder at `radius` from the beacon."""
+    data = mujoco.MjData(model)
+    position = np.array([radius * np.cos(angle), radius * np.sin(angle), depth])
+    readings = sample(model, data, position, n)
+    return readings, readings[:, :2] - position[:2]
+
+
+@pytest.mark.parametrize("radius", [0.0, 40.0, 100.0, 160.0])
+@pytest.mark.parametrize("alpha_a, alpha_x", [(1.0, 1e-4), (0.3, 5e-5)])
+def test_noise_matches_sigma_of_r(radius, alpha_a, alpha_x):
+    model = make_model({"alpha_a": alpha_a, "alpha_x": alpha_x, "seed": 7})
+    readings, noise = planar_noise(model, radius)
+    # Depth is exact, bit for bit.
+    np.testing.assert_array_equal(readings[:, 2], -12.5)
+    assert noise_check_failures(noise, sigma(radius, alpha_a, alpha_x)) == []
+
+
+@pytest.mark.parametrize("alpha_a", [1.1, 0.9])
+@pytest.mark.parametrize("radius", [0.0, 100.0])
+def test_a_sensor_ten_percent_off_sigma_is_rejected(alpha_a, radius):
+    """The check above has teeth: a plugin whose sigma is 10 % off fails it."""
+    model = make_model({"alpha_a": alpha_a, "alpha_x": 1e-4, "seed": 7})
+    _, noise = planar_noise(model, radius)
+    failures = noise_check_failures(noise, sigma(radius, 1.0, 1e-4))
+    assert any(failure.startswith("sd of axis") for failure in failures), failures
 
 
 def test_relative_to_beacon_and_zero_noise():
@@ -173,3 +196,80 @@ def test_reseed_usbl_restarts_stream():
 def test_bad_config_is_a_clear_error(config, objtype, objname, message):
     with pytest.raises(ValueError, match=message):
         make_model(config, objtype=objtype, objname=objname)
+
+
+# Sec. 3.1's alpha_a, alpha_x: the plugin's defaults for an attribute the XML omits.
+PAPER_ALPHA_A, PAPER_ALPHA_X = 1.0, 1e-4
+
+
+@pytest.mark.parametrize(
+    "config, expected",
+    [
+        ({"alpha_a": 2.5, "alpha_x": 3e-4, "seed": 5}, (2.5, 3e-4)),
+        # Keys in another order than the plugin declares them.
+        ({"beacon": "beacon", "seed": 5, "alpha_x": 3e-4, "alpha_a": 2.5}, (2.5, 3e-4)),
+        # A missing or empty attribute takes the plugin's default.
+        ({"seed": 5, "alpha_x": 3e-4}, (PAPER_ALPHA_A, 3e-4)),
+        ({"alpha_x": 3e-4, "alpha_a": 2.5}, (2.5, 3e-4)),
+        ({"alpha_a": 2.5, "alpha_x": ""}, (2.5, PAPER_ALPHA_X)),
+        ({}, (PAPER_ALPHA_A, PAPER_ALPHA_X)),
+    ],
+)
+def test_noise_parameters_are_the_ones_the_sensor_uses(config, expected):
+    model = make_model(config)
+    parameters = common.usbl_noise_parameters(model)
+    assert parameters == pytest.approx(expected, rel=1e-15)
+    # What the plugin really draws: its noise passes the sigma(r) check with these parameters.
+    radius = 60.0
+    _, noise = planar_noise(model, radius)
+    assert noise_check_failures(noise, common.usbl_noise_sd(radius, *parameters)) == []
+
+
+def test_noise_parameters_of_every_domain_accept_a_physics_or_a_model():
+    for domain in ("point", "usv", "auv"):
+        physics = envs.load(domain, "navigate").physics
+        assert common.usbl_noise_parameters(physics) == (PAPER_ALPHA_A, PAPER_ALPHA_X)
+        assert common.usbl_noise_parameters(physics.model.ptr) == (PAPER_ALPHA_A, PAPER_ALPHA_X)
+    with pytest.raises(TypeError, match="model"):
+        common.usbl_noise_parameters("usv.xml")
+
+
+def test_plugin_config_lists_every_declared_attribute_in_order():
+    model = make_model({"seed": 9, "alpha_a": 2.5})
+    _, instance = common.usbl_instance(model)
+    assert common.plugin_config(model, instance) == {
+        "alpha_a": "2.5", "alpha_x": "1e-4", "seed": "9", "beacon": "beacon",
+    }
+
+
+def test_a_model_without_usbl_sensor_is_a_clear_error():
+    model = mujoco.MjModel.from_xml_string(
+        '<mujoco model="bare"><worldbody><site name="beacon"/></worldbody></mujoco>'
+    )
+    message = rf"model 'bare'.*one {re.escape(USBL_PLUGIN)} sensor, found 0"
+    with pytest.raises(ValueError, match=message):
+        common.usbl_noise_parameters(model)
+
+
+def test_two_usbl_sensors_are_a_clear_error():
+    twin = f'<plugin name="usbl_twin" plugin="{USBL_PLUGIN}" objtype="site" objname="transponder"/>'
+    xml = XML.format(
+        plugin=USBL_PLUGIN, config="", objtype="site", objname="transponder", beacon="0 0 0"
+    ).replace("</sensor>", twin + "</sensor>")
+    with pytest.raises(ValueError, match=r"found 2 \['usbl', 'usbl_twin'\]"):
+        common.usbl_noise_parameters(mujoco.MjModel.from_xml_string(xml))
+
+
+def test_a_value_python_cannot_read_is_a_clear_error():
+    # strtod (the plugin) reads C hexadecimal floats; float() does not.
+    model = make_model({"alpha_a": "0x1p+1"})
+    with pytest.raises(ValueError, match=r"sensor 'usbl'.*'alpha_a' is not a number: '0x1p\+1'"):
+        common.usbl_noise_parameters(model)
+
+
+def test_noise_sd_is_vectorised():
+    r = np.array([[0.0, 100.0], [50.0, 200.0]])
+    sd = common.usbl_noise_sd(r, 2.5, 3e-4)
+    assert sd.shape == (2, 2)
+    np.testing.assert_allclose(sd, 2.5 * np.exp(3e-4 * r**2), rtol=1e-14)
+    assert common.usbl_noise_sd(100.0, 1.0, 1e-4) == pytest.approx(np.e, rel=1e-15)

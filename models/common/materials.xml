@@ -9,6 +9,9 @@
     <material name="seabed" texture="sand" texrepeat="30 30"/>
     <material name="hull" rgba=".9 .5 .1 1"/>
     <material name="hull_dark" rgba=".2 .2 .25 1"/>
+    <material name="deck" rgba=".92 .92 .88 1"/>
+    <material name="glass" rgba=".35 .5 .6 1" specular="0.8" shininess="0.9"/>
+    <material name="lamp" rgba="1 1 .85 1" emission="0.8"/>
     <material name="thruster" rgba=".1 .1 .1 1"/>
     <material name="beacon" rgba="1 .9 0 1" emission="0.5"/>
     <material name="goal" rgba=".1 .9 .2 .6" emission="0.5"/>

@@ -1,3 +1,6 @@
+// SPDX-License-Identifier: Apache-2.0
+// Copyright 2026 hetpg authors
+//
 // hetpg.hydrodynamics: body-frame linear + quadratic damping and velocity couplings of a marine
 // vehicle, as a MuJoCo passive-force plugin attached to the vehicle body.
 //
@@ -15,11 +18,11 @@
 // that the body-frame accelerations are exactly the model above, which is the form the paper
 // writes for the AUV (its coupling coefficients already contain the rigid-body terms).
 //
-// Config attributes (parsed once, in init):
-//   linear     6 numbers <= 0 [1/s]              (default 0 0 0 0 0 0)
-//   quadratic  6 numbers <= 0 [1/m, 1/rad]       (default 0 0 0 0 0 0)
-//   coupling   2 finite numbers [-]              (default 0 0)
-//   rigidbody  "keep" or "cancel"                (default keep)
+// Config attributes (parsed once, in init; defaults in kHydroDefaults):
+//   linear     6 numbers <= 0 [1/s]
+//   quadratic  6 numbers <= 0 [1/m, 1/rad]
+//   coupling   2 finite numbers [-]
+//   rigidbody  "keep" or "cancel"
 // The body's inertial frame must coincide with its body frame (ipos 0, no iquat rotation).
 
 #include <math.h>
@@ -31,7 +34,12 @@
 
 #include "hetpg_plugins.h"
 
-static const char* const kHydroAttributes[] = {"linear", "quadratic", "coupling", "rigidbody"};
+static const char* const kHydroNames[] = {"linear", "quadratic", "coupling", "rigidbody"};
+static const char* const kHydroDefaults[] = {"0 0 0 0 0 0", "0 0 0 0 0 0", "0 0", "keep"};
+_Static_assert(sizeof(kHydroNames) == sizeof(kHydroDefaults), "one default per attribute");
+const HetpgAttributes hetpg_hydrodynamics_attributes = {
+    HETPG_HYDRODYNAMICS_PLUGIN, sizeof(kHydroNames) / sizeof(kHydroNames[0]), kHydroNames,
+    kHydroDefaults};
 
 typedef struct {
   mjtNum linear[6];
@@ -48,20 +56,20 @@ static int hydro_nstate(const mjModel* m, int instance) {
 }
 
 static int hydro_init(const mjModel* m, mjData* d, int instance) {
-  static const mjtNum zeros[6] = {0, 0, 0, 0, 0, 0};
-  const char* name = "hetpg.hydrodynamics";
+  const HetpgAttributes* attributes = &hetpg_hydrodynamics_attributes;
   HydroConfig cfg;
-  hetpg_read_vector(m, instance, name, "linear", 6, zeros, -INFINITY, 0, cfg.linear);
-  hetpg_read_vector(m, instance, name, "quadratic", 6, zeros, -INFINITY, 0, cfg.quadratic);
-  hetpg_read_vector(m, instance, name, "coupling", 2, zeros, -INFINITY, INFINITY, cfg.coupling);
+  hetpg_read_vector(m, instance, attributes, "linear", 6, -INFINITY, 0, cfg.linear);
+  hetpg_read_vector(m, instance, attributes, "quadratic", 6, -INFINITY, 0, cfg.quadratic);
+  hetpg_read_vector(m, instance, attributes, "coupling", 2, -INFINITY, INFINITY, cfg.coupling);
 
-  const char* mode = mj_getPluginConfig(m, instance, "rigidbody");
-  if (!mode || !mode[0] || strcmp(mode, "keep") == 0) {
+  const char* mode = hetpg_read_text(m, instance, attributes, "rigidbody");
+  if (strcmp(mode, "keep") == 0) {
     cfg.cancel_rigidbody = 0;
   } else if (strcmp(mode, "cancel") == 0) {
     cfg.cancel_rigidbody = 1;
   } else {
-    mju_error("%s: attribute 'rigidbody' must be 'keep' or 'cancel', got '%s'", name, mode);
+    mju_error(HETPG_HYDRODYNAMICS_PLUGIN ": attribute 'rigidbody' must be 'keep' or 'cancel', "
+              "got '%s'", mode);
     return -1;
   }
 
@@ -73,14 +81,15 @@ static int hydro_init(const mjModel* m, mjData* d, int instance) {
     }
   }
   if (cfg.body < 0) {
-    mju_error("%s: the plugin must be instantiated inside a <body> (not the world)", name);
+    mju_error(HETPG_HYDRODYNAMICS_PLUGIN ": the plugin must be instantiated inside a <body> "
+              "(not the world)");
     return -1;
   }
   const mjtNum* ipos = m->body_ipos + 3 * cfg.body;
   const mjtNum* iquat = m->body_iquat + 4 * cfg.body;
   if (fabs(ipos[0]) + fabs(ipos[1]) + fabs(ipos[2]) > 1e-12 || fabs(iquat[0] - 1) > 1e-12) {
-    mju_error("%s: body %d must have its inertial frame at the body frame "
-              "(<inertial pos=\"0 0 0\"> with no rotation)", name, cfg.body);
+    mju_error(HETPG_HYDRODYNAMICS_PLUGIN ": body %d must have its inertial frame at the body "
+              "frame (<inertial pos=\"0 0 0\"> with no rotation)", cfg.body);
     return -1;
   }
 
@@ -157,10 +166,10 @@ static void hydro_compute(const mjModel* m, mjData* d, int instance, int capabil
 void hetpg_register_hydrodynamics(void) {
   mjpPlugin plugin;
   mjp_defaultPlugin(&plugin);
-  plugin.name = "hetpg.hydrodynamics";
+  plugin.name = HETPG_HYDRODYNAMICS_PLUGIN;
   plugin.capabilityflags |= mjPLUGIN_PASSIVE;
-  plugin.nattribute = sizeof(kHydroAttributes) / sizeof(kHydroAttributes[0]);
-  plugin.attributes = kHydroAttributes;
+  plugin.nattribute = hetpg_hydrodynamics_attributes.nattribute;
+  plugin.attributes = hetpg_hydrodynamics_attributes.names;
   plugin.nstate = hydro_nstate;
   plugin.init = hydro_init;
   plugin.destroy = hydro_destroy;

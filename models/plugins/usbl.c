@@ -1,3 +1,6 @@
+// SPDX-License-Identifier: Apache-2.0
+// Copyright 2026 hetpg authors
+//
 // hetpg.usbl: an ultra-short-baseline (USBL) acoustic positioning sensor.
 //
 // Output (3 numbers): the position of the sensorised site (the vehicle's transponder) relative to
@@ -6,11 +9,11 @@
 //
 //   sigma(r) = alpha_a * exp(alpha_x * r^2),   r = horizontal distance transponder-beacon.
 //
-// Config attributes (each parsed once, in init, and range-checked):
-//   alpha_a  noise scale [m], finite, >= 0                       (default 1, Sec. 3.1)
-//   alpha_x  noise growth [1/m^2], finite, >= 0                   (default 1e-4, Sec. 3.1)
-//   seed     integer in [0, 2^53), the noise stream at reset      (default 0)
-//   beacon   name of the beacon site                              (default "beacon")
+// Config attributes (each parsed once, in init, and range-checked; defaults in kUsblDefaults):
+//   alpha_a  noise scale [m], finite, >= 0
+//   alpha_x  noise growth [1/m^2], finite, >= 0
+//   seed     integer in [0, 2^53), the noise stream at reset
+//   beacon   name of the beacon site
 //
 // Random numbers: counter-based. The plugin state (d->plugin_state, 2 numbers per instance) is
 // [seed, counter], both exact integers stored as mjtNum. Every evaluation hashes (seed, counter)
@@ -31,7 +34,12 @@
 #define USBL_NSTATE 2
 #define USBL_SEED_MAX 9007199254740992.0  // 2^53: largest range of exact integers in a double
 
-static const char* const kUsblAttributes[] = {"alpha_a", "alpha_x", "seed", "beacon"};
+// Defaults: Sec. 3.1's alpha_a = 1 m, alpha_x = 1e-4 m^-2.
+static const char* const kUsblNames[] = {"alpha_a", "alpha_x", "seed", "beacon"};
+static const char* const kUsblDefaults[] = {"1", "1e-4", "0", "beacon"};
+_Static_assert(sizeof(kUsblNames) == sizeof(kUsblDefaults), "one default per attribute");
+const HetpgAttributes hetpg_usbl_attributes = {
+    HETPG_USBL_PLUGIN, sizeof(kUsblNames) / sizeof(kUsblNames[0]), kUsblNames, kUsblDefaults};
 
 typedef struct {
   mjtNum alpha_a;
@@ -52,7 +60,7 @@ static uint64_t splitmix64(uint64_t x) {
 // Uniform on (0, 1]: never 0, so log() in Box-Muller stays finite.
 static double uniform_open0(uint64_t key, uint64_t index) {
   uint64_t z = splitmix64(key ^ splitmix64(index));
-  return ((double)(z >> 11) + 1.0) * (1.0 / 9007199254740992.0);
+  return ((double)(z >> 11) + 1.0) * (1.0 / USBL_SEED_MAX);  // 53 random bits
 }
 
 // Two independent standard normals for draw number `counter` of stream `seed`.
@@ -62,7 +70,7 @@ static void gaussian_pair(mjtNum seed, mjtNum counter, mjtNum out[2]) {
   double u1 = uniform_open0(key, 2 * index);
   double u2 = uniform_open0(key, 2 * index + 1);
   double radius = sqrt(-2.0 * log(u1));
-  double angle = 6.283185307179586 * u2;
+  double angle = 2 * mjPI * u2;
   out[0] = radius * cos(angle);
   out[1] = radius * sin(angle);
 }
@@ -91,32 +99,32 @@ static int find_sensor(const mjModel* m, int instance) {
 
 static int usbl_init(const mjModel* m, mjData* d, int instance) {
   UsblConfig cfg;
-  cfg.alpha_a = hetpg_read_number(m, instance, "hetpg.usbl", "alpha_a", 1.0, 0.0, INFINITY);
-  cfg.alpha_x = hetpg_read_number(m, instance, "hetpg.usbl", "alpha_x", 1e-4, 0.0, INFINITY);
-  cfg.seed = hetpg_read_number(m, instance, "hetpg.usbl", "seed", 0.0, 0.0, USBL_SEED_MAX - 1);
+  const HetpgAttributes* attributes = &hetpg_usbl_attributes;
+  cfg.alpha_a = hetpg_read_number(m, instance, attributes, "alpha_a", 0.0, INFINITY);
+  cfg.alpha_x = hetpg_read_number(m, instance, attributes, "alpha_x", 0.0, INFINITY);
+  cfg.seed = hetpg_read_number(m, instance, attributes, "seed", 0.0, USBL_SEED_MAX - 1);
   if (cfg.seed != floor(cfg.seed)) {
-    mju_error("hetpg.usbl: attribute 'seed' must be an integer in [0, 2^53), got %g", cfg.seed);
+    mju_error(HETPG_USBL_PLUGIN ": attribute 'seed' must be an integer in [0, 2^53), got %g",
+              cfg.seed);
     return -1;
   }
 
-  const char* beacon = mj_getPluginConfig(m, instance, "beacon");
-  if (!beacon || !beacon[0]) {
-    beacon = "beacon";
-  }
+  const char* beacon = hetpg_read_text(m, instance, attributes, "beacon");
   cfg.beacon_site = mj_name2id(m, mjOBJ_SITE, beacon);
   if (cfg.beacon_site < 0) {
-    mju_error("hetpg.usbl: attribute 'beacon' names site '%s', which the model does not have",
-              beacon);
+    mju_error(HETPG_USBL_PLUGIN ": attribute 'beacon' names site '%s', which the model does not "
+              "have", beacon);
     return -1;
   }
 
   int sensor = find_sensor(m, instance);
   if (sensor < 0) {
-    mju_error("hetpg.usbl: plugin instance %d is not used by any <sensor><plugin>", instance);
+    mju_error(HETPG_USBL_PLUGIN ": plugin instance %d is not used by any <sensor><plugin>",
+              instance);
     return -1;
   }
   if (m->sensor_objtype[sensor] != mjOBJ_SITE || m->sensor_objid[sensor] < 0) {
-    mju_error("hetpg.usbl: the sensor must be attached to a site (objtype=\"site\" "
+    mju_error(HETPG_USBL_PLUGIN ": the sensor must be attached to a site (objtype=\"site\" "
               "objname=\"transponder\"); got objtype \"%s\"",
               mju_type2Str(m->sensor_objtype[sensor]));
     return -1;
@@ -171,11 +179,11 @@ static void usbl_compute(const mjModel* m, mjData* d, int instance, int capabili
 void hetpg_register_usbl(void) {
   mjpPlugin plugin;
   mjp_defaultPlugin(&plugin);
-  plugin.name = "hetpg.usbl";
+  plugin.name = HETPG_USBL_PLUGIN;
   plugin.capabilityflags |= mjPLUGIN_SENSOR;
   plugin.needstage = mjSTAGE_POS;
-  plugin.nattribute = sizeof(kUsblAttributes) / sizeof(kUsblAttributes[0]);
-  plugin.attributes = kUsblAttributes;
+  plugin.nattribute = hetpg_usbl_attributes.nattribute;
+  plugin.attributes = hetpg_usbl_attributes.names;
   plugin.nstate = usbl_nstate;
   plugin.nsensordata = usbl_nsensordata;
   plugin.init = usbl_init;
