@@ -1,6 +1,8 @@
 """Tests of hetpg.gp against independent truths: scikit-learn, finite differences, dense algebra,
-and statistical bounds on synthetic heteroscedastic data."""
+and statistical bounds on synthetic heteroscedastic data. The numerics themselves (evidence,
+gradient, Cholesky, conditioning) are tested in test_kernels.py."""
 
+import pickle
 import warnings
 
 import numpy as np
@@ -43,7 +45,7 @@ def _sklearn_at(theta, X, y, noise=True, jitter=1e-10):
 @pytest.fixture(scope="module")
 def sine_fits():
     # One fixed draw. Over 12 draws (seeds 0..11) the heteroscedastic NLPD was lower on 6 and
-    # its sd systematically low (ratio to truth 0.62..1.07): see the module's EM bias note.
+    # its sd systematically low (ratio to truth 0.62..1.07): see docs/notes/gp.md.
     rng = np.random.default_rng(2)
     X, y = _sine_data(rng, 200)
     X_test, y_test = _sine_data(rng, 2000)
@@ -386,29 +388,75 @@ def test_warm_start_survives_new_data_on_a_noise_free_output():
     assert np.sqrt(np.mean((mean - yt) ** 2)) < 1e-3 * yt.std()
 
 
-def test_search_survives_points_that_cannot_be_factorised(monkeypatch):
-    # y of sd 100 puts the evidence optimum at log sigma_f ~ 4.6; make every K with
-    # log sigma_f > 1 fail, as far-out points of the box do (auv, measured). The search must
-    # back off and return a factorisable optimum, not raise.
-    import hetpg.gp as gp_module
+def _dense_kernel(A, B, theta):
+    d = A.shape[1]
+    diff = (A[:, None, :] - B[None, :, :]) / np.exp(theta[:d])
+    return np.exp(2 * theta[d] - 0.5 * np.sum(diff ** 2, axis=-1))
 
+
+def test_heteroscedastic_optimizer_none_keeps_hyperparameters_and_makes_one_e_step():
+    """optimizer=None: theta_f and theta_h stay init's, and the noise function is that of one
+    E step from init (Alg. 1 lines 4-7 and Eq. 4 recomputed with dense solves)."""
     rng = np.random.default_rng(0)
-    X = rng.uniform(-1, 1, (40, 2))
-    y = 100.0 * np.sin(2 * X[:, 0])
-    real = gp_module._cholesky
+    X, y = _sine_data(rng, 80)
+    X = np.c_[X, rng.uniform(-1, 1, (80, 1))]
+    X2, y2 = X[:45] + 0.05, y[:45] + 0.1 * rng.standard_normal(45)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ConvergenceWarning)
+        first = HeteroscedasticGP(seed=0, max_iter=5).fit(X, y)
+    fixed = HeteroscedasticGP(optimizer=None, seed=5, n_samples=30).fit(X2, y2, init=first)
+    np.testing.assert_array_equal(fixed.f_hyperparameters_, first.f_hyperparameters_)
+    np.testing.assert_array_equal(fixed.h_hyperparameters_, first.h_hyperparameters_)
+    assert fixed.n_iter_ == 1 and fixed.converged_
 
-    def fragile(K, jitter, max_jitter, output, theta):
-        if theta[2] > 1.0:
-            raise np.linalg.LinAlgError("not positive definite (test)")
-        return real(K, jitter, max_jitter, output, theta)
+    # E step: samples of the Eq. 1 posterior at the training inputs under init's theta_f and K_g
+    x_mean, x_std, y_mean, y_std = X2.mean(0), X2.std(0), y2.mean(), y2.std()
+    A, ys = (X2 - x_mean) / x_std, (y2 - y_mean) / y_std
+    theta_f, theta_h = first.f_hyperparameters_[0], first.h_hyperparameters_[0]
+    g = np.maximum(first.noise_variance(X2) / y_std ** 2, 1e-8)
+    K = _dense_kernel(A, A, theta_f)
+    Ky = K + np.diag(g + 1e-10)
+    mean = K @ np.linalg.solve(Ky, ys)
+    var = np.diag(K - K @ np.linalg.solve(Ky, K)) + g
+    base = np.random.default_rng(5).standard_normal((1, 45, 30))[0]
+    samples = mean[:, None] + np.sqrt(var)[:, None] * base
+    z = np.log(np.mean(0.5 * (ys[:, None] - samples) ** 2, axis=1))
+    np.testing.assert_allclose(fixed.z_[:, 0], z, rtol=1e-7, atol=1e-7)
 
-    monkeypatch.setattr(gp_module, "_cholesky", fragile)
-    bounds = gp_module._bounds(2, True)
-    theta, lml = gp_module._maximise_evidence(np.zeros(4), X, y, None, True, bounds, "L-BFGS-B",
-                                              0, rng, 1e-10, 1e-4, 0)
-    assert np.isfinite(lml) and theta[2] <= 1.0 + 1e-9
-    # A start that cannot be factorised still raises the named error.
-    with pytest.raises(np.linalg.LinAlgError):
-        gp_module._maximise_evidence(np.array([0.0, 0.0, 2.0, -1.0]), X, y, None, True,
-                                     [(-1, 1), (-1, 1), (2, 3), (-9, 2)], "L-BFGS-B", 0, rng,
-                                     1e-10, 1e-4, 0)
+    # Eq. 4 on the standardised z with init's theta_h (its noise in K_h)
+    Xq = rng.uniform(0.0, 1.0, (20, 2))
+    B, z_s = (Xq - x_mean) / x_std, (z - z.mean()) / z.std()
+    K_h = _dense_kernel(A, A, theta_h) + np.diag(np.full(45, np.exp(2 * theta_h[3]) + 1e-10))
+    mu_h = _dense_kernel(B, A, theta_h) @ np.linalg.solve(K_h, z_s) * z.std() + z.mean()
+    assert np.ptp(mu_h) > 1.0  # a noise function with structure, not a constant
+    np.testing.assert_allclose(fixed.noise_variance(Xq), np.exp(mu_h) * y_std ** 2, rtol=1e-6)
+
+    # a cold fit keeps the default start: unit length scales and signal, h noise sd 0.5
+    cold = HeteroscedasticGP(optimizer=None, seed=0).fit(X2, y2)
+    np.testing.assert_array_equal(cold.f_hyperparameters_, np.zeros((1, 3)))
+    np.testing.assert_array_equal(cold.h_hyperparameters_, [[0.0, 0.0, 0.0, np.log(0.5)]])
+    assert cold.n_iter_ == 1
+
+
+def test_noise_variance_in_another_models_units():
+    rng = np.random.default_rng(9)
+    X, Y = _smooth_data(rng, n=40, m=2)
+    hgp = HeteroscedasticGP(seed=0, max_iter=20).fit(X, Y)
+    scale = np.array([2.0, 0.5])
+    np.testing.assert_allclose(hgp.noise_variance(X[:5], y_scale=scale) * scale ** 2,
+                               hgp.noise_variance(X[:5]), rtol=1e-12)
+    with pytest.raises(ValueError, match="y_scale must be 2 positive numbers"):
+        hgp.noise_variance(X[:5], y_scale=[1.0])
+
+
+@pytest.mark.parametrize("model", [GP(), HeteroscedasticGP(seed=0, max_iter=20)])
+def test_pickled_model_predicts_the_same_and_leaves_out_caches(model):
+    X, Y = _smooth_data(np.random.default_rng(10), n=60, m=2)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ConvergenceWarning)
+        model.fit(X, Y)
+    size = len(pickle.dumps(model))
+    mean, var = model.predict(X[:9])  # builds the L^-1 caches
+    assert len(pickle.dumps(model)) == size
+    copy = pickle.loads(pickle.dumps(model))
+    assert all(np.array_equal(a, b) for a, b in zip(copy.predict(X[:9]), (mean, var)))
