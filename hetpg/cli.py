@@ -1,44 +1,45 @@
-"""Argument types shared by the scripts (argparse reports their errors as usage errors)."""
+"""Argument types shared by the commands: the checks of ``hetpg.checks`` as argparse types.
+
+argparse reports a failed type as a usage error that names the option, e.g. ``argument --seed:
+expected an integer >= 0, got -1``: the same words as ``Config`` and the library use.
+"""
 
 import argparse
 
-
-def positive_int(text):
-    """An integer >= 1."""
-    value = int(text)
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text}")
-    return value
+from hetpg import checks
 
 
-def non_negative_int(text):
-    """An integer >= 0."""
-    value = int(text)
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text}")
-    return value
+def _argument_type(parse, check, name):
+    def convert(text):
+        try:
+            value = parse(text)
+        except ValueError:
+            value = text
+        try:
+            return check("value", value)
+        except checks.SettingError as error:
+            raise argparse.ArgumentTypeError(f"expected {error.expected}, got {text}") from None
+
+    convert.__name__ = name  # argparse names the type in some messages
+    return convert
 
 
-def positive_float(text):
-    """A finite number > 0."""
-    value = float(text)
-    if not 0 < value < float("inf"):
-        raise argparse.ArgumentTypeError(f"expected a finite number > 0, got {text}")
-    return value
-
-
-def non_negative_float(text):
-    """A finite number >= 0."""
-    value = float(text)
-    if not 0 <= value < float("inf"):
-        raise argparse.ArgumentTypeError(f"expected a finite number >= 0, got {text}")
-    return value
-
-
-def flag(text):
-    """true/false, yes/no or 1/0."""
+def _flag_text(text):
     if text.lower() in ("1", "true", "yes"):
         return True
     if text.lower() in ("0", "false", "no"):
         return False
-    raise argparse.ArgumentTypeError(f"expected true or false, got {text}")
+    raise ValueError(text)
+
+
+positive_int = _argument_type(int, checks.positive_int, "positive_int")
+non_negative_int = _argument_type(int, checks.non_negative_int, "non_negative_int")
+positive_float = _argument_type(float, checks.positive_float, "positive_float")
+non_negative_float = _argument_type(float, checks.non_negative_float, "non_negative_float")
+discount = _argument_type(float, checks.discount, "discount")
+flag = _argument_type(_flag_text, checks.flag, "flag")
+
+# The argparse type of each check of hetpg.checks (choices are argparse choices instead).
+TYPES = {checks.positive_int: positive_int, checks.non_negative_int: non_negative_int,
+         checks.positive_float: positive_float, checks.non_negative_float: non_negative_float,
+         checks.discount: discount, checks.flag: flag}

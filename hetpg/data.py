@@ -25,6 +25,8 @@ import tempfile
 
 import numpy as np
 
+from hetpg import checks
+
 TARGETS = ("delta", "absolute")
 _FIELDS = ("states", "actions", "next_states", "true_states", "true_next", "rewards", "episode")
 
@@ -84,8 +86,7 @@ class Transitions:
 
 
 def check_target(target):
-    if target not in TARGETS:
-        raise ValueError(f"target: expected one of {TARGETS}, got {target!r}")
+    return checks.choice("target", target, TARGETS)
 
 
 def next_state_from_target(states, prediction, target):
@@ -93,40 +94,54 @@ def next_state_from_target(states, prediction, target):
     return states + prediction if target == "delta" else prediction
 
 
+def episode(env, domain, policy, explore=0.0, rng=None, steps=None):
+    """The one episode loop: yields ``(timestep, action)`` for one episode of `policy` in `env`.
+
+    First the reset (action None), then one pair per control step, the action being the one
+    applied. The policy acts on the observed model state, ``policy(domain.observe(obs))``, as on
+    the robot; the start is the task's (fixed or uniform, from the task's seeded ``random``).
+    `steps` caps the control steps (None: until the environment's time limit).
+
+    explore: sd of Gaussian noise added to every action, as a fraction of the action's
+    half-range (``policy.high - policy.low`` over 2), clipped to the bounds; `rng` (a
+    ``numpy.random.Generator``) draws it. Why: a deterministic linear policy makes the action an
+    exact linear function of the model inputs, so a model fitted to its data cannot tell the
+    action's effect from the state's.
+    """
+    explore = checks.non_negative_float("explore", explore)
+    if explore > 0 and rng is None:
+        raise ValueError("rng: exploration noise needs a numpy.random.Generator")
+    if steps is not None:
+        steps = checks.positive_int("steps", steps)
+    half_range = (policy.high - policy.low) / 2.0
+    timestep = env.reset()
+    yield timestep, None
+    step = 0
+    while not timestep.last() and (steps is None or step < steps):
+        action = policy(domain.observe(timestep.observation))
+        if explore > 0:
+            action = np.clip(action + explore * half_range * rng.standard_normal(action.shape),
+                             policy.low, policy.high)
+        timestep = env.step(action)
+        yield timestep, action
+        step += 1
+
+
 def collect(env, domain, policy, n_trajectories, explore=0.0, rng=None):
     """Runs `n_trajectories` episodes of `policy` in the dm_env `env`; returns their Transitions.
 
-    The policy acts on the observed model state, as on the robot. The start of each episode is
-    the task's (fixed or uniform, with the task's own seeded ``random``).
-
-    explore: sd of Gaussian noise added to every action, as a fraction of the action's
-    half-range (``policy.high - policy.low`` over 2), clipped to the bounds; `rng` draws it.
-    A deterministic linear policy makes the action an exact linear function of the model
-    inputs (the same observed state), so a model fitted to its data cannot tell the action's
-    effect from the state's: exploration noise makes them separable. The logged action is
-    the one applied.
+    explore, rng: as for :func:`episode`.
     """
-    if not (np.isfinite(explore) and explore >= 0):
-        raise ValueError(f"explore: expected a finite number >= 0, got {explore!r}")
-    if explore > 0 and rng is None:
-        raise ValueError("rng: exploration noise needs a numpy.random.Generator")
-    half_range = (policy.high - policy.low) / 2.0
     rows = {f: [] for f in _FIELDS}
-    for episode in range(n_trajectories):
-        timestep = env.reset()
-        state = domain.observe(timestep.observation)
-        true_state = domain.true_state(env.physics.state())
-        while not timestep.last():
-            action = policy(state)
-            if explore > 0:
-                action = np.clip(action + explore * half_range * rng.standard_normal(action.shape),
-                                 policy.low, policy.high)
-            timestep = env.step(action)
+    for index in range(n_trajectories):
+        state = true_state = None
+        for timestep, action in episode(env, domain, policy, explore, rng):
             next_state = domain.observe(timestep.observation)
             true_next = domain.true_state(env.physics.state())
-            for field, value in zip(_FIELDS, (state, action, next_state, true_state, true_next,
-                                              timestep.reward, episode)):
-                rows[field].append(value)
+            if action is not None:
+                for field, value in zip(_FIELDS, (state, action, next_state, true_state,
+                                                  true_next, timestep.reward, index)):
+                    rows[field].append(value)
             state, true_state = next_state, true_next
     arrays = {f: np.asarray(v, dtype=np.float64) for f, v in rows.items()}
     arrays["episode"] = arrays["episode"].astype(np.int64)

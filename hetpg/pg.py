@@ -11,9 +11,9 @@ Steps (``parameter_step``, ``line_search``): "capped" is Eq. 5, beta_i grad, cut
 max_step_i when longer; "normalized" always steps max_step_i along grad / |grad|. Optionally a
 model line search keeps the best of step / 2^j, j < k, by model return (one more batched call).
 The schedule (fixed or Robbins-Monro) scales beta_i and max_step_i alike. Why usv needs the
-normalized, line-searched, decaying step: model gradients there span 1e1 to 1e7 between updates
-and cross a ridge of the return, so a fixed beta stalls or zig-zags (numbers in
-hetpg/domains.py).
+normalized, line-searched, decaying step: its model gradients span orders of magnitude between
+updates and cross a ridge of the return, so a fixed beta stalls or zig-zags (measurements in
+docs/notes/learner.md).
 
 Determinism and resumption: every random choice of update i comes from
 ``SeedSequence([seed, i])`` (environment seeds, model seed, rollout normals), never from a
@@ -22,24 +22,21 @@ exactly what the uninterrupted run did.
 """
 
 import dataclasses
+import functools
 import time
 import warnings
 
 import numpy as np
 
-import envs
+from hetpg import checks
 from hetpg import domains as domains_lib
-from hetpg.data import Transitions, collect, next_state_from_target
-from hetpg.gp import GP, ConvergenceWarning, HeteroscedasticGP
-from hetpg.rollout import MODES, rollout_returns
+from hetpg.data import TARGETS, Transitions, collect, next_state_from_target
+from hetpg.gp import GP, H_OPTIMIZE, ConvergenceWarning, HeteroscedasticGP
+from hetpg.rollout import MODES, check_mode, rollout_returns
 
 MODELS = ("het", "gp")
 SCHEDULES = ("fixed", "robbins-monro")
 STEP_RULES = ("capped", "normalized")
-# Settings a domain may leave unset, and their value then. Each is also the behaviour from
-# before the setting existed, which is how runs written without it resume (hetpg.runs).
-FALLBACKS = {"step_rule": "capped", "line_search": 0, "explore": 0.0, "max_iter": 10,
-             "schedule": "fixed", "schedule_decay": 50.0}
 
 
 def central_difference_gradient(evaluate, theta, dtheta):
@@ -66,9 +63,8 @@ def learning_rate(beta, update, schedule="fixed", decay=50.0):
     """
     if schedule == "fixed":
         return beta
-    if schedule == "robbins-monro":
-        return beta / (1.0 + update / decay)
-    raise ValueError(f"schedule: expected one of {SCHEDULES}, got {schedule!r}")
+    checks.choice("schedule", schedule, SCHEDULES)
+    return beta / (1.0 + update / decay)
 
 
 def capped_step(step, max_step):
@@ -90,10 +86,9 @@ def parameter_step(grad, beta_i, max_step_i, rule="capped"):
     grad = np.asarray(grad, dtype=np.float64)
     if rule == "capped":
         return capped_step(beta_i * grad, max_step_i)
-    if rule == "normalized":
-        length = float(np.linalg.norm(grad))
-        return np.zeros_like(grad) if length == 0.0 else grad * (max_step_i / length)
-    raise ValueError(f"step_rule: expected one of {STEP_RULES}, got {rule!r}")
+    checks.choice("step_rule", rule, STEP_RULES)
+    length = float(np.linalg.norm(grad))
+    return np.zeros_like(grad) if length == 0.0 else grad * (max_step_i / length)
 
 
 def line_search(evaluate, theta, step, k):
@@ -110,69 +105,86 @@ def line_search(evaluate, theta, step, k):
     return fractions[int(np.argmax(eta))] * step
 
 
+def _setting(default, check, help):
+    """A Config field: its default, its check (hetpg.checks) and its one-line help."""
+    return dataclasses.field(default=default, metadata={"check": check, "help": help})
+
+
+def _one_of(choices):
+    check = functools.partial(checks.choice, choices=choices)
+    check.choices = choices
+    return check
+
+
 @dataclasses.dataclass
 class Config:
-    """Every setting of a training run (written to config.json)."""
+    """Every setting of a training run (written to config.json).
 
-    domain: str = "usv"
-    model: str = "het"
-    trajectories: int = None  # N; None: the domain's default
-    updates: int = None  # U
-    seed: int = 0
-    beta: float = None
-    # L2 length of theta's change per update, scaled by the schedule like beta: the cap of a
-    # "capped" step (beta_i grad cut to this length when longer), or the length of every
-    # "normalized" step. Model gradients span orders of magnitude between updates (1e1 to 1e9
-    # measured on point and usv), and a fixed beta alone diverged within a few updates.
-    max_step: float = None
-    # "capped" (beta grad, capped at max_step) or "normalized" (steps of length max_step in the
-    # gradient's direction); see parameter_step. None: the domain's default.
-    step_rule: str = None
-    # Model line search: 0 takes the step as it is; k > 0 rolls out theta + step / 2^j for
-    # j = 0..k-1 through the same model (one more batched call) and keeps the one with the
-    # highest model return (k = 1 only re-evaluates the step itself). None: the domain's default.
-    line_search: int = None
-    schedule: str = None  # None: the domain's default, else "fixed"
-    schedule_decay: float = None  # None: the domain's default, else 50
-    dtheta: float = None
-    gamma: float = None
-    horizon: int = None  # T; None: the task's
-    # None: the domain's default ("sample" with 10 particles on point, "mean" elsewhere; see
-    # hetpg.domains). particles=None with an explicit rollout: 1 for "mean", else the domain's
-    # sample-mode particle count (10 when the domain names none).
-    rollout: str = None
-    particles: int = None
-    target: str = "delta"
-    # Exploration noise of the data-collection actions (hetpg.data.collect): sd as a fraction
-    # of the action half-range. None: the domain's default (0: the current policy as it is).
-    explore: float = None
-    accumulate: bool = False  # keep D_f across updates instead of Alg. 2 line 4's reset
-    n_samples: int = 100  # M of Alg. 1
-    tol: float = 1e-4  # Sec. 3.1
-    # EM iterations per update. The paper caps at 1000 and reports < 10 in most fits; warm
-    # started from the previous update, our EM continues across updates, so a few per update
-    # keep a 200-update run within minutes (each metrics row records iterations and
-    # convergence). None: the domain's default, else 10.
-    max_iter: int = None
-    h_optimize: str = "first"  # hetpg.gp.HeteroscedasticGP: re-maximise theta_h once per fit
-    heldout_episodes: int = 1
+    A setting left None takes the domain's default (``hetpg.domains.Defaults``) when resolved;
+    ``setting_default`` says what that is. Each field's metadata holds its check and help text,
+    which the command line (hetpg.commands.train) reads too.
+    """
+
+    domain: str = _setting("usv", _one_of(domains_lib.NAMES), "suite domain")
+    model: str = _setting("het", _one_of(MODELS),
+                          "het: the heteroscedastic GP (Alg. 1); gp: a standard GP")
+    trajectories: int = _setting(None, checks.positive_int, "N, trajectories per update")
+    updates: int = _setting(None, checks.positive_int, "U, policy updates")
+    seed: int = _setting(0, checks.non_negative_int,
+                         "seed of every random draw (update i draws from SeedSequence([seed, i]))")
+    beta: float = _setting(None, checks.positive_float, "learning rate of Eq. 5 (capped steps)")
+    max_step: float = _setting(
+        None, checks.positive_float,
+        "L2 length of theta's change per update, scaled by the schedule like beta: the cap of a "
+        "capped step, the length of every normalized step")
+    step_rule: str = _setting(
+        None, _one_of(STEP_RULES),
+        "capped: beta grad cut to max_step; normalized: steps of length max_step along grad")
+    line_search: int = _setting(
+        None, checks.non_negative_int,
+        "k > 0: also roll out the step halved up to k - 1 times through the model and keep the "
+        "best; 0: take the step")
+    schedule: str = _setting(None, _one_of(SCHEDULES),
+                             "of beta and max_step: fixed, or rate / (1 + update / decay)")
+    schedule_decay: float = _setting(None, checks.positive_float,
+                                     "decay of the robbins-monro schedule")
+    dtheta: float = _setting(None, checks.positive_float, "perturbation of Alg. 3")
+    gamma: float = _setting(None, checks.discount, "discount of the model return")
+    horizon: int = _setting(None, checks.positive_int, "T, control steps per episode")
+    rollout: str = _setting(None, _one_of(MODES),
+                            "model rollouts: mean (deterministic) or sample (common random "
+                            "numbers)")
+    particles: int = _setting(None, checks.positive_int,
+                              "draws per start state of sample rollouts (mean: 1)")
+    target: str = _setting("delta", _one_of(TARGETS),
+                           "model targets: delta (s' - s) or absolute (s')")
+    explore: float = _setting(
+        None, checks.non_negative_float,
+        "sd of data-collection action noise, a fraction of the action half-range")
+    accumulate: bool = _setting(False, checks.flag,
+                                "keep D_f across updates instead of Alg. 2 line 4's reset")
+    n_samples: int = _setting(100, checks.positive_int, "M of Alg. 1")
+    tol: float = _setting(1e-4, checks.positive_float, "EM tolerance on ||delta theta_f|| "
+                          "(Sec. 3.1)")
+    max_iter: int = _setting(
+        None, checks.positive_int,
+        "EM iterations per update (each fit is warm-started from the previous update's)")
+    h_optimize: str = _setting("first", _one_of(H_OPTIMIZE),
+                               "re-maximise the h-process evidence in the first or every E step")
+    heldout_episodes: int = _setting(1, checks.positive_int,
+                                     "true-environment evaluation episodes per update")
 
     def resolved(self):
         """A copy with the domain's defaults filled in and every value checked."""
+        checks.choice("domain", self.domain, domains_lib.NAMES)
         domain = domains_lib.get(self.domain)
         values = dataclasses.asdict(self)
-        given_particles = values.get("particles")
-        for key, default in domain.defaults.items():
-            if key in values and values[key] is None:
-                values[key] = default
-        for key, fallback in FALLBACKS.items():
-            if values[key] is None:
-                values[key] = fallback
-        if values["rollout"] is None:
-            values["rollout"] = "mean"
-        if given_particles is None:
+        for name, value in values.items():
+            if value is None and name in _DOMAIN_SETTINGS:
+                values[name] = getattr(domain.defaults, name)
+        if values["particles"] is None:
             values["particles"] = (1 if values["rollout"] == "mean"
-                                   else domain.defaults.get("sample_particles", 10))
+                                   else domain.defaults.sample_particles)
         if values["horizon"] is None:
             values["horizon"] = domain.horizon
         config = Config(**values)
@@ -180,35 +192,35 @@ class Config:
         return config
 
     def check(self):
-        def positive_int(name):
-            value = getattr(self, name)
-            if not isinstance(value, (int, np.integer)) or value < 1:
-                raise ValueError(f"{name}: expected a positive integer, got {value!r}")
+        """Raises hetpg.checks.SettingError naming the first bad setting."""
+        for field in dataclasses.fields(self):
+            value = getattr(self, field.name)
+            if value is None:
+                raise checks.SettingError(field.name, "a value (resolve the config first)", None)
+            field.metadata["check"](field.name, value)
+        check_mode(self.rollout, self.particles, mode_name="rollout")
 
-        for name in ("trajectories", "updates", "horizon", "particles", "n_samples", "max_iter",
-                     "heldout_episodes"):
-            positive_int(name)
-        if self.model not in MODELS:
-            raise ValueError(f"model: expected one of {MODELS}, got {self.model!r}")
-        if self.rollout not in MODES:
-            raise ValueError(f"rollout: expected one of {MODES}, got {self.rollout!r}")
-        if (not isinstance(self.line_search, (int, np.integer)) or isinstance(self.line_search, bool)
-                or self.line_search < 0):
-            raise ValueError(f"line_search: expected an integer >= 0, got {self.line_search!r}")
-        if self.step_rule not in STEP_RULES:
-            raise ValueError(f"step_rule: expected one of {STEP_RULES}, got {self.step_rule!r}")
-        if self.schedule not in SCHEDULES:
-            raise ValueError(f"schedule: expected one of {SCHEDULES}, got {self.schedule!r}")
-        if not (np.isfinite(self.explore) and self.explore >= 0):
-            raise ValueError(f"explore: expected a finite number >= 0, got {self.explore!r}")
-        for name in ("beta", "dtheta", "tol", "schedule_decay", "max_step"):
-            value = getattr(self, name)
-            if not (np.isfinite(value) and value > 0):
-                raise ValueError(f"{name}: expected a finite number > 0, got {value!r}")
-        if not 0.0 <= self.gamma <= 1.0:
-            raise ValueError(f"gamma: expected a discount in [0, 1], got {self.gamma!r}")
-        if self.rollout == "mean" and self.particles != 1:
-            raise ValueError("particles: mean rollouts are deterministic; use particles=1")
+
+_DOMAIN_SETTINGS = {f.name for f in dataclasses.fields(domains_lib.Defaults)} - {"sample_particles"}
+_unknown = _DOMAIN_SETTINGS - {f.name for f in dataclasses.fields(Config)}
+if _unknown:
+    raise TypeError(f"hetpg.domains.Defaults: {sorted(_unknown)} are not Config fields")
+
+
+def setting_default(name):
+    """What an unset setting `name` becomes, in words: one value, or one per domain."""
+    if name == "horizon":
+        return ", ".join(f"{d} {domains_lib.get(d).horizon}" for d in domains_lib.NAMES)
+    if name == "particles":
+        per_domain = ", ".join(f"{d} {domains_lib.get(d).defaults.sample_particles}"
+                               for d in domains_lib.NAMES)
+        return f"1 for mean rollouts, else {per_domain}"
+    if name in _DOMAIN_SETTINGS:
+        values = {d: getattr(domains_lib.get(d).defaults, name) for d in domains_lib.NAMES}
+        if len(set(values.values())) == 1:
+            return f"{next(iter(values.values()))}"
+        return ", ".join(f"{d} {v}" for d, v in values.items())
+    return f"{Config.__dataclass_fields__[name].default}"
 
 
 _INITIAL_EVALUATION = 2**32 - 1  # the "update" index of the initial policy's evaluation seeds
@@ -232,21 +244,16 @@ class Trainer:
 
     # -- pieces ------------------------------------------------------------------------------
 
-    def environment(self, start, seed):
-        task_kwargs = {"random": seed, "start": start,
-                       "time_limit": self.config.horizon * self.domain.control_timestep}
-        return envs.load(self.domain.name, "navigate", task_kwargs=task_kwargs)
-
     def collect(self, seed):
         """Alg. 2 lines 5-7: N trajectories of the current policy, uniform starts."""
-        env = self.environment("uniform", seed)
+        env = self.domain.make_env("uniform", seed, self.config.horizon)
         rng = np.random.default_rng([seed, 1])  # apart from the env's RandomState(seed)
         return collect(env, self.domain, self.policy, self.config.trajectories,
                        explore=self.config.explore, rng=rng)
 
     def evaluate(self, policy, seed, episodes=1):
         """True return(s) of `policy` from the fixed start, and the transitions seen."""
-        env = self.environment("fixed", seed)
+        env = self.domain.make_env("fixed", seed, self.config.horizon)
         log = collect(env, self.domain, policy, episodes)
         returns = np.bincount(log.episode, weights=log.rewards)
         return float(returns.mean()), log

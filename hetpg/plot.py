@@ -5,7 +5,8 @@ field (Fig. 4) and one-step model error against training data (Fig. 3a).
     fig = plot.learning_curves_figure(plot.load_runs(["runs/usv-het-n10-s0", ...]))
     plot.save_figure(fig, "fig2.png", pdf=True)
 
-Every ``*_figure`` function returns a matplotlib Figure (Agg backend, nothing is shown); the
+Every ``*_figure`` function returns a matplotlib Figure (nothing is shown; the entry points
+choose the Agg backend, ``hetpg.runtime.configure``); the
 array-level functions (``learning_curves_from_arrays``, ``model_error_from_arrays``,
 ``trajectories_figure``) take plain arrays or policies so that sweeps can call them directly.
 Run-directory problems raise ``hetpg.runs.RunDirectoryError`` naming the path.
@@ -16,24 +17,19 @@ import io
 import pathlib
 
 import matplotlib
+import matplotlib.colors
+import matplotlib.pyplot as plt
+import matplotlib.ticker
+import numpy as np
 
-matplotlib.use("Agg")
-
-import matplotlib.colors  # noqa: E402
-import matplotlib.pyplot as plt  # noqa: E402
-import matplotlib.ticker  # noqa: E402
-import numpy as np  # noqa: E402
-
-from hetpg import domains  # noqa: E402
-from hetpg.data import write_atomic  # noqa: E402
-from hetpg.runs import (  # noqa: E402
-    METRICS, POLICIES, RunDirectoryError, read_config, read_metrics, read_policy)
+from envs import common
+from hetpg import domains
+from hetpg.data import episode, write_atomic
+from hetpg.runs import (METRICS, POLICIES, RunDirectoryError, read_config, read_metrics,
+                        read_policy, read_policy_history)
 
 MODEL_LABELS = {"het": "heteroscedastic GP", "gp": "standard GP"}
 MODEL_COLOURS = {"het": "tab:red", "gp": "tab:blue"}
-# Sec. 3.1 noise constants (the models' hetpg.usbl config): sigma(r) = alpha_a exp(alpha_x r^2).
-ALPHA_A = 1.0
-ALPHA_X = 1e-4
 VIEW_LIMITS = (-100.0, 250.0)  # [m] the widest trajectory view: the arena and some
 
 
@@ -226,28 +222,18 @@ def model_error_figure(runs):
 # -- Fig. 4: trajectories over the noise field ---------------------------------------------------
 
 
-def noise_sd(r, alpha_a=ALPHA_A, alpha_x=ALPHA_X):
-    """sigma(r) = alpha_a exp(alpha_x r^2) [m] (Sec. 3.1); r: (...,) [m] -> (...,)."""
-    r = np.asarray(r, dtype=np.float64)
-    return alpha_a * np.exp(alpha_x * r * r)
-
-
 def simulate_paths(domain_name, policies, seed=0):
     """True and measured x-y paths of each policy from the task's fixed start, one episode each.
 
     policies: {label: policy}. Returns {label: (true (T + 1, 2), measured (T + 1, 2))}; every
     policy sees the same noise stream (environment seed `seed`).
     """
-    import envs
-
     domain = domains.get(domain_name)
     paths = {}
     for label, policy in policies.items():
-        env = envs.load(domain.name, "navigate", task_kwargs={"random": int(seed)})
-        timestep = env.reset()
-        true, measured = [env.physics.position()[:2]], [timestep.observation["usbl"][:2]]
-        while not timestep.last():
-            timestep = env.step(policy(domain.observe(timestep.observation)))
+        env = domain.make_env("fixed", int(seed))
+        true, measured = [], []
+        for timestep, _ in episode(env, domain, policy):
             true.append(env.physics.position()[:2])
             measured.append(timestep.observation["usbl"][:2])
         paths[label] = (np.array(true), np.array(measured))
@@ -276,7 +262,8 @@ def trajectories_figure(domain_name, policies, seed=0, show_measurements=True, t
     xs, ys = np.linspace(low[0], high[0], 200), np.linspace(low[1], high[1], 200)
     gx, gy = np.meshgrid(xs, ys)
     fig, ax = plt.subplots(figsize=(6.2, 5.2))
-    sigma = noise_sd(np.hypot(gx, gy))
+    alpha_a, alpha_x = common.usbl_noise_parameters(domain.make_env("fixed", int(seed)).physics)
+    sigma = common.usbl_noise_sd(np.hypot(gx, gy), alpha_a, alpha_x)
     field = ax.pcolormesh(gx, gy, sigma, cmap="Greys", shading="auto",
                           norm=matplotlib.colors.LogNorm(vmin=sigma.min(), vmax=sigma.max()))
     fig.colorbar(field, ax=ax, label="USBL noise s.d. σ(r) [m] (log scale)")
@@ -312,11 +299,7 @@ def run_policies(path, snapshots=4):
     final = read_policy(path)
     file = path / POLICIES
     if file.is_file():
-        try:
-            with np.load(file) as data:
-                params = np.asarray(data["params"], dtype=np.float64)
-        except (OSError, ValueError, KeyError) as error:
-            raise RunDirectoryError(f"{file}: not a policy history ({error})") from error
+        params = read_policy_history(path)
         if params.ndim != 2 or params.shape[1] != final.n_params:
             raise RunDirectoryError(
                 f"{file}: params: expected shape (U + 1, {final.n_params}), got {params.shape}")

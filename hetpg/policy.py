@@ -107,19 +107,14 @@ class TilePolicy(Policy):
 
     `position` holds the indices of (x, y) in the state; tile i is the quadrant
     (x >= x_goal) + 2 (y >= y_goal). Parameters: w (4, len(inputs)), row-major, one action.
-    `scale` (len(inputs),) divides the state error (default 1): with errors of similar size
-    (metres of position against radians of heading) one step length suits every weight.
     """
 
     N_TILES = 4
 
-    def __init__(self, goal, position, inputs, low, high, params=None, scale=None):
+    def __init__(self, goal, position, inputs, low, high, params=None):
         self.goal = np.asarray(goal, dtype=np.float64)
         self.position = np.asarray(position, dtype=np.int64)
         self.inputs = np.asarray(inputs, dtype=np.int64)
-        self.scale = np.ones(self.inputs.size) if scale is None else np.asarray(scale, float)
-        if self.scale.shape != self.inputs.shape or np.any(self.scale <= 0):
-            raise ValueError(f"scale: expected {self.inputs.size} positive values, got {scale}")
         if self.position.shape != (2,):
             raise ValueError(f"position: expected the indices of x and y, got {position}")
         low, high = _as_bounds(low, high)
@@ -135,7 +130,7 @@ class TilePolicy(Policy):
 
     def _raw(self, params, states):
         weights = params.reshape(params.shape[0], self.N_TILES, self.inputs.size)
-        error = (states[..., self.inputs] - self.goal[self.inputs]) / self.scale
+        error = states[..., self.inputs] - self.goal[self.inputs]
         per_tile = np.einsum("pti,pki->pkt", weights, error)
         chosen = np.take_along_axis(per_tile, self.tile(states)[..., None], axis=-1)
         return chosen
@@ -143,7 +138,7 @@ class TilePolicy(Policy):
     def to_dict(self):
         return dict(kind="tile", goal=self.goal.tolist(), position=self.position.tolist(),
                     inputs=self.inputs.tolist(), low=self.low.tolist(), high=self.high.tolist(),
-                    params=self._params.tolist(), scale=self.scale.tolist())
+                    params=self._params.tolist())
 
 
 class ComposedPolicy(Policy):
@@ -184,8 +179,13 @@ def policy_from_dict(spec):
     if kind == "linear":
         return LinearPolicy(spec["goal"], spec["inputs"], spec["low"], spec["high"], spec["params"])
     if kind == "tile":
+        # Policies saved while TilePolicy had an error scale hold "scale": all ones (no other
+        # value was ever written by the learner).
+        if np.any(np.asarray(spec.get("scale", 1.0), dtype=np.float64) != 1.0):
+            raise ValueError(f"policy: a tile policy with error scale {spec['scale']} is not "
+                             "supported (the scale was an experiment, dropped)")
         return TilePolicy(spec["goal"], spec["position"], spec["inputs"], spec["low"],
-                          spec["high"], spec["params"], spec.get("scale"))
+                          spec["high"], spec["params"])
     if kind == "composed":
         return ComposedPolicy([policy_from_dict(p) for p in spec["parts"]])
     raise ValueError(f"policy: unknown kind {kind!r}; expected 'linear', 'tile' or 'composed'")

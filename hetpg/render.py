@@ -19,10 +19,12 @@ MuJoCo's scene after ``update_scene`` (:class:`Overlay`):
                 the robot moves away from the beacon — the heteroscedastic noise of Fig. 4.
   noise circle  a magenta circle of radius sigma(r) around the robot (one standard deviation)
 
-The goal (green) and the beacon (yellow) are part of the models. Rendering uses
+The goal (green) and the beacon (yellow) are part of the models; the noise parameters are the
+model's own ``hetpg.usbl`` config (``envs.common.usbl_noise_parameters``). Rendering uses
 ``mujoco.Renderer`` directly on the environment's MjModel/MjData; the backend is ``MUJOCO_GL``,
-set to ``egl`` here when unset (Mesa's llvmpipe on a machine without a GPU). When no OpenGL
-context can be made, :class:`RenderBackendError` says so and names the ``osmesa`` fallback.
+which the entry point chooses before mujoco is imported (``hetpg.runtime.configure``: ``egl``,
+Mesa's llvmpipe, on a machine without a display). When no OpenGL context can be made,
+:class:`RenderBackendError` says so and names the ``osmesa`` fallback.
 """
 
 import dataclasses
@@ -31,19 +33,12 @@ import pathlib
 import shutil
 import tempfile
 
-os.environ.setdefault("MUJOCO_GL", "egl")  # must precede the first import of mujoco
+import mujoco
+import numpy as np
 
-import mujoco  # noqa: E402
-import numpy as np  # noqa: E402
-
-import envs  # noqa: E402
-from envs import common  # noqa: E402
-from hetpg import domains  # noqa: E402
-from hetpg.data import current_umask  # noqa: E402
-
-# Sec. 3.1 noise constants; the compiled model's hetpg.usbl config is read when available.
-ALPHA_A = 1.0  # [m]
-ALPHA_X = 1e-4  # [1/m^2]
+from envs import common
+from hetpg import domains
+from hetpg.data import current_umask, episode
 
 DEFAULT_FPS = 10.0
 DEFAULT_CAMERA = "tracking"
@@ -92,28 +87,6 @@ class RenderBackendError(RuntimeError):
     """No offscreen OpenGL context: the message names MUJOCO_GL and the osmesa fallback."""
 
 
-def noise_sd(r, alpha_a=ALPHA_A, alpha_x=ALPHA_X):
-    """USBL noise standard deviation sigma(r) = alpha_a exp(alpha_x r^2) [m] (Sec. 3.1).
-
-    r: (...,) horizontal distance to the beacon [m]  ->  (...,).
-    """
-    r = np.asarray(r, dtype=np.float64)
-    return alpha_a * np.exp(alpha_x * r * r)
-
-
-def usbl_noise_parameters(model):
-    """(alpha_a, alpha_x) of the hetpg.usbl sensor of an MjModel, or the Sec. 3.1 defaults."""
-    try:
-        sensor = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SENSOR, common.USBL_SENSOR)
-        instance = int(model.sensor_plugin[sensor])
-        start = int(model.plugin_attradr[instance])
-        # Config values are NUL-separated in the plugin's attribute order: alpha_a, alpha_x, ...
-        values = bytes(model.plugin_attr[start:]).split(b"\0")
-        return float(values[0]), float(values[1])
-    except (ValueError, IndexError):
-        return ALPHA_A, ALPHA_X
-
-
 def output_format(out):
     """"mp4", "gif" or "png" (a folder of PNG frames: no suffix or a trailing slash)."""
     text = str(out)
@@ -137,8 +110,7 @@ class Overlay:
     marker_size: nominal marker radius [m]; trail_width: line width [pixels].
     """
 
-    def __init__(self, marker_size, trail_width, alpha_a=ALPHA_A, alpha_x=ALPHA_X,
-                 beacon=(0.0, 0.0, 0.0)):
+    def __init__(self, marker_size, trail_width, alpha_a, alpha_x, beacon=(0.0, 0.0, 0.0)):
         if not (marker_size > 0 and trail_width > 0):
             raise ValueError(f"marker_size/trail_width: expected > 0, got {marker_size}, "
                              f"{trail_width}")
@@ -196,8 +168,8 @@ class Overlay:
             # The 1-sigma circle around the robot, as GL lines: a translucent filled disc costs
             # a tenth of the frame rate on llvmpipe.
             position = self.positions[-1]
-            sigma = noise_sd(np.linalg.norm((position - self.beacon)[:2]), self.alpha_a,
-                             self.alpha_x)
+            sigma = common.usbl_noise_sd(np.linalg.norm((position - self.beacon)[:2]),
+                                         self.alpha_a, self.alpha_x)
             ring = position + sigma * _CIRCLE
             for a, b in zip(ring[:-1], ring[1:]):
                 mujoco.mjv_initGeom(geoms[n], mujoco.mjtGeom.mjGEOM_LINE, zero, zero, identity,
@@ -277,7 +249,7 @@ def _camera_distance(model, camera):
 def make_overlay(physics, camera=DEFAULT_CAMERA, height=480):
     """An empty :class:`Overlay` sized for `camera`, an image `height` and the noise constants."""
     distance = _camera_distance(physics.model.ptr, camera)
-    alpha_a, alpha_x = usbl_noise_parameters(physics.model.ptr)
+    alpha_a, alpha_x = common.usbl_noise_parameters(physics.model.ptr)
     trail_pixels = max(2.0, TRAIL_PIXELS_PER_HEIGHT * height)
     return Overlay(MARKER_SCALE * distance, trail_pixels, alpha_a, alpha_x,
                    beacon=physics.named.data.site_xpos["beacon"].copy())
@@ -298,33 +270,21 @@ class Result:
     height: int
     fps: float
     returns: list
-    overlay_geoms: int  # geoms the overlay added to the last frame
 
 
 def episode_frames(env, domain, policy, renderer, overlay, steps=None):
-    """Yields (frame, geoms added) for one episode: the reset state, then after each control step.
+    """Yields ``(frame, timestep)`` for one episode (``hetpg.data.episode``): the reset state,
+    then after each control step; `overlay` records the path and measurements as it goes.
 
-    The policy acts on the observed model state, ``policy(domain.observe(observation))``. `steps`
-    caps the number of control steps (None: the environment's time limit). The episode's true
-    return is stored in ``overlay.episode_return`` when the generator is exhausted.
+    The true return is the sum of the timesteps' rewards (the reset's reward is None).
+    `steps` caps the number of control steps (None: the environment's time limit).
     """
     physics = env.physics
-    timestep = env.reset()
     overlay.clear()
-    overlay.episode_return = 0.0
-    overlay.record(physics.named.data.site_xpos["transponder"],
-                   _world_measurement(physics, timestep.observation))
-    frame = renderer.frame(overlay)
-    yield frame, overlay.n_geoms
-    step = 0
-    while not timestep.last() and (steps is None or step < steps):
-        action = policy(domain.observe(timestep.observation))
-        timestep = env.step(action)
-        overlay.episode_return += float(timestep.reward)
+    for timestep, _ in episode(env, domain, policy, steps=steps):
         overlay.record(physics.named.data.site_xpos["transponder"],
                        _world_measurement(physics, timestep.observation))
-        yield renderer.frame(overlay), overlay.n_geoms
-        step += 1
+        yield renderer.frame(overlay), timestep
 
 
 class FrameWriter:
@@ -441,24 +401,24 @@ def render_video(domain_name, policy, out, *, episodes=1, seed=0, width=640, hei
         raise ValueError(f"steps: expected a positive integer or None, got {steps!r}")
     output_format(out)
     horizon = domain.horizon if steps is None else int(steps)
-    env = envs.load(domain.name, "navigate", task_kwargs={
-        "random": int(seed), "start": "fixed",
-        "time_limit": horizon * domain.control_timestep})
+    env = domain.make_env("fixed", int(seed), horizon)
     with VideoRenderer(env.physics, width, height, camera) as renderer, \
             FrameWriter(out, fps, width, height) as writer:
         overlay = make_overlay(env.physics, camera, height)
         total = episodes * (horizon + 1)
         bar = _progress(total, f"render {domain.name}", progress)
-        returns, added = [], 0
+        returns = []
         for _ in range(episodes):
-            for frame, added in episode_frames(env, domain, policy, renderer, overlay, horizon):
+            total = 0.0
+            for frame, timestep in episode_frames(env, domain, policy, renderer, overlay, horizon):
                 writer.append(frame)
+                total += float(timestep.reward or 0.0)
                 bar.update(1)
-            returns.append(overlay.episode_return)
+            returns.append(total)
         bar.close()
         path = writer.close()
     return Result(path, writer.format, writer.count, int(width), int(height), float(fps),
-                  returns, added)
+                  returns)
 
 
 class _NoBar:

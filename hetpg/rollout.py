@@ -14,36 +14,34 @@ Modes:
   "sample"  draw x_{t+1} from the predictive distribution (noise included), with common random
             numbers: the same standard-normal draws for every parameter vector, so differences
             between perturbed policies are not swamped by sampling noise; averaged over
-            `particles` draws per start state. The point default (10 particles): measured on
-            point, het model, N = 10, 200 updates, exploration 0.2, true return from the fixed
-            start at updates 0/50/100/200: seed 0 sample -6275/-3303/-2211/-1733 vs mean
-            -6275/-2472/-2763/-2371; seed 1 sample -6280/-4922/-3956/-2686 vs mean
-            -6280/-6316/-9255/-5691 (final distance to the goal: sample 3.8 and 3.2 m, mean
-            18.5 and 39.9 m). Mean is faster early on seed 0 but ends short on both; sample
-            reaches the goal on both. (Why is not measured; a guess: sampled rollouts feel the
-            model's predictive variance, which grows away from the data.) Two seeds only.
+            `particles` draws per start state (the point default; mean and sample compared in
+            docs/notes/learner.md).
 """
 
 import numpy as np
 
+from hetpg import checks
 from hetpg.data import check_target, next_state_from_target
 
 MODES = ("mean", "sample")
 
 
+def check_mode(mode, particles, mode_name="mode"):
+    """`mode` one of MODES and `particles` a positive integer, 1 for "mean" (deterministic)."""
+    checks.choice(mode_name, mode, MODES)
+    particles = checks.positive_int("particles", particles)
+    if mode == "mean" and particles != 1:
+        raise checks.SettingError("particles", "1 for mean rollouts (they are deterministic)",
+                                  particles)
+    return mode, particles
+
+
 def _check(params, start_states, horizon, gamma, mode, particles):
     params = np.atleast_2d(np.asarray(params, dtype=np.float64))
     start_states = np.atleast_2d(np.asarray(start_states, dtype=np.float64))
-    if mode not in MODES:
-        raise ValueError(f"mode: expected one of {MODES}, got {mode!r}")
-    if int(horizon) != horizon or horizon < 1:
-        raise ValueError(f"horizon: expected a positive integer, got {horizon}")
-    if not 0.0 <= gamma <= 1.0:
-        raise ValueError(f"gamma: expected a discount in [0, 1], got {gamma}")
-    if int(particles) != particles or particles < 1:
-        raise ValueError(f"particles: expected a positive integer, got {particles}")
-    if mode == "mean" and particles != 1:
-        raise ValueError("particles: mean propagation is deterministic; use particles=1")
+    check_mode(mode, particles)
+    checks.positive_int("horizon", horizon)
+    checks.discount("gamma", gamma)
     return params, start_states
 
 
@@ -53,15 +51,14 @@ def common_normals(rng, horizon, n_rollouts, n_state):
 
 
 def rollout_returns(model, policy, params, start_states, horizon, reward, gamma=1.0,
-                    mode="mean", particles=1, rng=None, target="delta", return_states=False):
+                    mode="mean", particles=1, rng=None, target="delta"):
     """Model returns of every parameter vector.
 
     model: anything with ``predict(X) -> (mean, var)`` on (k, n + m) inputs, outputs (k, n).
     policy: a ``hetpg.policy.Policy`` (its ``apply`` is batched).
     params: (P, d) parameter vectors; start_states: (K, n); reward: states (..., n) -> (...,).
     rng: ``numpy.random.Generator`` for "sample" mode.
-    Returns eta (P,), the mean return over the K * particles rollouts of each vector, and with
-    `return_states` also the (P, S, T + 1, n) state trajectories.
+    Returns eta (P,), the mean return over the K * particles rollouts of each vector.
     """
     params, start_states = _check(params, start_states, horizon, gamma, mode, particles)
     check_target(target)
@@ -74,7 +71,6 @@ def rollout_returns(model, policy, params, start_states, horizon, reward, gamma=
             raise ValueError("rng: sample mode needs a numpy.random.Generator")
         normals = common_normals(rng, horizon, n_rollouts, n_state)
     eta = np.zeros((n_params, n_rollouts))
-    history = [states] if return_states else None
     for t in range(horizon):
         actions = policy.apply(params, states)
         inputs = np.concatenate([states, actions], axis=-1).reshape(n_params * n_rollouts, -1)
@@ -85,12 +81,7 @@ def rollout_returns(model, policy, params, start_states, horizon, reward, gamma=
             mean = mean + sd * normals[t]
         states = next_state_from_target(states, mean, target)
         eta += gamma**t * reward(states)
-        if return_states:
-            history.append(states)
-    eta = eta.mean(axis=1)
-    if return_states:
-        return eta, np.stack(history, axis=2)
-    return eta
+    return eta.mean(axis=1)
 
 
 def rollout_returns_loop(model, policy, params, start_states, horizon, reward, gamma=1.0,

@@ -19,11 +19,13 @@ import io
 import json
 import pathlib
 import pickle
+import zipfile
 
 import numpy as np
 
+from hetpg import checks
 from hetpg.data import write_atomic, write_json
-from hetpg.pg import FALLBACKS, Config, Trainer
+from hetpg.pg import Config, Trainer
 from hetpg.policy import policy_from_dict
 
 CONFIG = "config.json"
@@ -33,6 +35,11 @@ POLICIES = "policies.npz"
 CHECKPOINT = "checkpoint.pkl"
 TRANSITIONS = "transitions"
 _CHECKPOINT_VERSION = 1
+# How runs written before a setting existed behave: the value that reproduces what the code did
+# then. Kept apart from today's defaults (hetpg.domains.Defaults), which may change without
+# changing how an old run resumes.
+LEGACY_SETTINGS = {"step_rule": "capped", "line_search": 0, "explore": 0.0, "max_iter": 10,
+                   "schedule": "fixed", "schedule_decay": 50.0}
 
 
 class RunDirectoryError(ValueError):
@@ -45,8 +52,8 @@ def is_run(path):
 
 def _with_legacy_defaults(values):
     """A saved config with the settings it predates filled by what those runs did
-    (``hetpg.pg.FALLBACKS``), not by today's domain defaults."""
-    return {**FALLBACKS, **values}
+    (``LEGACY_SETTINGS``), not by today's domain defaults."""
+    return {**LEGACY_SETTINGS, **values}
 
 
 def read_config(path):
@@ -114,8 +121,11 @@ def read_policy_history(path):
     file = pathlib.Path(path) / POLICIES
     if not file.is_file():
         raise RunDirectoryError(f"{path} has no {POLICIES}")
-    with np.load(file) as data:
-        return data["params"].copy()
+    try:
+        with np.load(file) as data:
+            return np.asarray(data["params"], dtype=np.float64)
+    except (OSError, ValueError, KeyError, zipfile.BadZipFile) as error:
+        raise RunDirectoryError(f"{file}: not a policy history ({error})") from error
 
 
 def write_policy(path, policy):
@@ -124,7 +134,19 @@ def write_policy(path, policy):
                  lambda f: np.savez(f, params=policy.params, spec=np.array(spec)))
 
 
-def _write_metrics(path, rows):
+def write_config(path, config):
+    """Writes `config` (a hetpg.pg.Config) as run `path`'s config.json."""
+    write_json(pathlib.Path(path) / CONFIG, dataclasses.asdict(config))
+
+
+def write_policy_history(path, params):
+    """Writes policies.npz of run `path`: ``params`` (updates + 1, d)."""
+    history = np.asarray(params, dtype=np.float64)
+    write_atomic(pathlib.Path(path) / POLICIES, lambda f: np.savez(f, params=history))
+
+
+def write_metrics(path, rows):
+    """Writes metrics.csv of run `path`: one row (dict) per update, columns in first-seen order."""
     columns = list(dict.fromkeys(key for row in rows for key in row))
     buffer = io.StringIO()
     writer = csv.DictWriter(buffer, fieldnames=columns, lineterminator="\n")
@@ -152,7 +174,7 @@ class Run:
             raise RunDirectoryError(f"{path} exists and is not empty; choose a new directory")
         trainer = Trainer(config)
         path.mkdir(parents=True, exist_ok=True)
-        write_json(path / CONFIG, dataclasses.asdict(trainer.config))
+        write_config(path, trainer.config)
         run = cls(path, trainer, [trainer.initial_row()], [trainer.policy.params])
         run._save()
         return run
@@ -161,7 +183,10 @@ class Run:
     def resume(cls, path, overrides=None):
         """Continues the run in `path`; `overrides` (explicit settings) must agree with it."""
         path = pathlib.Path(path)
-        config = read_config(path).resolved()
+        try:
+            config = read_config(path).resolved()
+        except checks.SettingError as error:
+            raise RunDirectoryError(f"{path / CONFIG}: {error}") from error
         for key, value in (overrides or {}).items():
             if key == "updates":
                 continue  # a resumed run may be extended
@@ -180,7 +205,7 @@ class Run:
             raise RunDirectoryError(f"{path}: config.json does not match the checkpoint's config")
         if overrides and "updates" in overrides and overrides["updates"] != config.updates:
             config = dataclasses.replace(config, updates=overrides["updates"])
-            write_json(path / CONFIG, dataclasses.asdict(config))
+            write_config(path, config)
         trainer = Trainer(config)
         trainer.policy = trainer.policy.with_params(state["params"])
         trainer.model, trainer.data, trainer.update = state["model"], state["data"], state["update"]
@@ -205,7 +230,6 @@ class Run:
                      update=trainer.update, params=trainer.policy.params, model=trainer.model,
                      data=trainer.data, rows=self.rows, history=self.history)
         write_atomic(self.path / CHECKPOINT, lambda f: pickle.dump(state, f))
-        _write_metrics(self.path, self.rows)
+        write_metrics(self.path, self.rows)
         write_policy(self.path, trainer.policy)
-        history = np.array(self.history)
-        write_atomic(self.path / POLICIES, lambda f: np.savez(f, params=history))
+        write_policy_history(self.path, self.history)

@@ -10,24 +10,24 @@ table with the reference and the ratio. Timing goals live here, never in tests.
 """
 
 import os
+import sys
 
-os.environ.setdefault("MUJOCO_GL", "egl")
-os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # tests/conftest.py: 2 threads thrash here
+try:
+    from hetpg import runtime
+except ImportError:  # running from a checkout without installing: put the repo root on the path
+    sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+    from hetpg import runtime
+
+runtime.configure()  # before numpy and mujoco are imported: one BLAS thread, EGL
 
 import argparse  # noqa: E402
 import contextlib  # noqa: E402
 import re  # noqa: E402
-import sys  # noqa: E402
 import tempfile  # noqa: E402
 import time  # noqa: E402
 import warnings  # noqa: E402
 
 import numpy as np  # noqa: E402
-
-try:
-    import hetpg  # noqa: F401
-except ImportError:  # running from a checkout without installing: put the repo root on the path
-    sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 from hetpg.gp import GP, ConvergenceWarning, HeteroscedasticGP  # noqa: E402
 
@@ -134,8 +134,10 @@ def bench_predict(args):
 
 def _strip_usbl(xml):
     """The model text without the USBL sensor (the plugin-cost reference)."""
+    from envs import _plugins
+
     xml = re.sub(r"<sensor>.*?</sensor>", "", xml, flags=re.S)
-    return xml.replace('<plugin plugin="hetpg.usbl"/>', "")
+    return xml.replace(f'<plugin plugin="{_plugins.USBL_PLUGIN}"/>', "")
 
 
 def _rate(fn, min_time):
@@ -163,7 +165,7 @@ def bench_suite(args):
         env.reset()
         spec = env.action_spec()
         action = (spec.minimum + spec.maximum) / 2
-        n_sub = env._n_sub_steps
+        n_sub = int(round(env.control_timestep() / env.physics.timestep()))
 
         def env_step():
             if env.step(action).last():
@@ -221,6 +223,7 @@ def bench_rollout(args):
 
 def bench_update(args):
     """One Alg. 2 update per domain, split into collection, model fit and gradient."""
+    from hetpg import domains
     from hetpg.pg import Config, Trainer
 
     rows = []
@@ -236,8 +239,9 @@ def bench_update(args):
             total = collect_s + fit_s + grad_s
             rows.append([name, model, str(trainer.config.trajectories), str(row["n_train"]),
                          collect_s, fit_s, str(int(em)), grad_s, total,
-                         total * trainer.config.updates / 60.0])
-    _table("update: one Alg. 2 update (the last of 3, warm-started), seconds",
+                         total * domains.get(name).defaults.updates / 60.0])
+    _table("update: one Alg. 2 update (the last of 3, warm-started), seconds; default run min = "
+           "total x the domain's default U",
            ["domain", "model", "N", "points", "collect", "fit", "EM it", "gradient", "total",
             "default run min"], rows)
 
@@ -260,29 +264,29 @@ def _interleaved(calls, frames, rounds):
 
 def _full_episode(domain_name, width, height):
     """A VideoRenderer and an Overlay holding a whole episode, at the episode's last state."""
-    import envs
     from hetpg import domains, render
 
     domain = domains.get(domain_name)
-    env = envs.load(domain_name, "navigate", task_kwargs={"random": 0})
+    env = domain.make_env("fixed", 0)
     renderer = render.VideoRenderer(env.physics, width, height)
     overlay = render.make_overlay(env.physics, height=height)
-    policy = domain.make_policy()
-    timestep = env.reset()
-    overlay.record(env.physics.named.data.site_xpos["transponder"],
-                   timestep.observation["usbl"] + env.physics.named.data.site_xpos["beacon"])
-    while not timestep.last():
-        timestep = env.step(policy(domain.observe(timestep.observation)))
-        overlay.record(env.physics.named.data.site_xpos["transponder"],
-                       timestep.observation["usbl"] + env.physics.named.data.site_xpos["beacon"])
+    for _ in render.episode_frames(env, domain, domain.make_policy(), _NoFrames(), overlay):
+        pass
     return env, renderer, overlay
+
+
+class _NoFrames:
+    """A renderer stand-in for episode_frames: records the episode without drawing it."""
+
+    def frame(self, overlay):
+        return None
 
 
 def bench_render(args):
     """Prints an aligned table: render case, fps ours, fps raw, ratio (goal >= 0.8)."""
     import mujoco
 
-    from hetpg import render
+    from hetpg import domains, render
 
     width, height = 640, 480
     frames, rounds = (10, 2) if args.quick else (30, 3)
@@ -303,7 +307,8 @@ def bench_render(args):
             steps = 10 if args.quick else 40
             with tempfile.TemporaryDirectory() as tmp:
                 start = time.perf_counter()
-                result = render.render_video(name, env_policy(name), os.path.join(tmp, "v.mp4"),
+                policy = domains.get(name).make_policy()
+                result = render.render_video(name, policy, os.path.join(tmp, "v.mp4"),
                                              width=width, height=height, steps=steps,
                                              progress=False)
                 fps_video = result.frames / (time.perf_counter() - start)
@@ -315,12 +320,6 @@ def bench_render(args):
            ["case", "fps ours", "fps raw", "ratio"],
            [[case, ours_fps, raw_fps, ours_fps / raw_fps] for case, ours_fps, raw_fps in rows])
     return rows
-
-
-def env_policy(domain_name):
-    from hetpg import domains
-
-    return domains.get(domain_name).make_policy()
 
 
 SECTIONS = {"gp": bench_gp, "hetgp": bench_hetgp, "predict": bench_predict,

@@ -1,7 +1,5 @@
 """Figures from tiny run directories written in the documented format (hetpg/runs.py)."""
 
-import csv
-import dataclasses
 import subprocess
 import sys
 import pathlib
@@ -11,9 +9,9 @@ import numpy as np
 import pytest
 
 from hetpg import domains, plot
-from hetpg.data import write_json
 from hetpg.pg import Config
-from hetpg.runs import POLICIES, RunDirectoryError, write_policy
+from hetpg.runs import (RunDirectoryError, write_config, write_metrics, write_policy,
+                        write_policy_history)
 
 SCRIPT = pathlib.Path(__file__).resolve().parent.parent / "scripts" / "plot.py"
 UPDATES = 3
@@ -24,7 +22,7 @@ def make_run(path, model="het", seed=0, trajectories=2, domain="point", history=
     rng = np.random.default_rng([seed, trajectories, len(model)])
     config = Config(domain=domain, model=model, trajectories=trajectories, updates=UPDATES,
                     seed=seed).resolved()
-    write_json(path / "config.json", dataclasses.asdict(config))
+    write_config(path, config)
     names = domains.get(domain).state_names
     rows = [dict(update=0, true_return=-14400.0)]
     for i in range(1, UPDATES + 1):
@@ -33,16 +31,12 @@ def make_run(path, model="het", seed=0, trajectories=2, domain="point", history=
                    n_train=trajectories * 20)
         row.update({f"mse_{n}": float(rng.uniform(1, 3) / trajectories) for n in names})
         rows.append(row)
-    columns = list(dict.fromkeys(k for r in rows for k in r))
-    with open(path / "metrics.csv", "w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=columns, lineterminator="\n")
-        writer.writeheader()
-        writer.writerows(rows)
+    write_metrics(path, rows)
     initial = domains.get(domain).make_policy()
     params = np.array([initial.params - 0.05 * i for i in range(UPDATES + 1)])
     write_policy(path, initial.with_params(params[-1]))
     if history:
-        np.savez(path / POLICIES, params=params)
+        write_policy_history(path, params)
     return path
 
 

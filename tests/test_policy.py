@@ -93,13 +93,13 @@ def test_bad_parameters_are_refused():
         policy_from_dict({"kind": "neural"})
 
 
-def test_tile_policy_scales_the_state_error():
+def test_tile_policies_saved_with_the_old_unit_scale_still_load():
     goal = np.array([100.0, 100.0, 0.0, 0.0])
-    scale = np.array([100.0, 50.0, np.pi, 0.25])
     weights = np.linspace(-1, 1, 16).reshape(4, 4)
-    policy = TilePolicy(goal, [0, 1], [0, 1, 2, 3], [-10], [10], params=weights.ravel(),
-                        scale=scale)
+    policy = TilePolicy(goal, [0, 1], [0, 1, 2, 3], [-10], [10], params=weights.ravel())
     s = np.array([40.0, 130.0, 0.3, -0.1])
-    np.testing.assert_allclose(policy(s), [weights[2] @ ((s - goal) / scale)])
+    np.testing.assert_allclose(policy(s), [weights[2] @ (s - goal)])  # tile 2: x < 100 <= y
+    old = {**policy.to_dict(), "scale": [1.0, 1.0, 1.0, 1.0]}
+    np.testing.assert_array_equal(policy_from_dict(old)(s), policy(s))
     with pytest.raises(ValueError, match="scale"):
-        TilePolicy(goal, [0, 1], [0, 1, 2, 3], [-1], [1], scale=[1.0, 0.0, 1.0, 1.0])
+        policy_from_dict({**old, "scale": [100.0, 1.0, 1.0, 1.0]})

@@ -5,15 +5,15 @@ import pathlib
 import subprocess
 import sys
 
-os.environ.setdefault("MUJOCO_GL", "egl")
+import imageio.v2 as imageio
+import mujoco
+import numpy as np
+import pytest
 
-import imageio.v2 as imageio  # noqa: E402
-import mujoco  # noqa: E402
-import numpy as np  # noqa: E402
-import pytest  # noqa: E402
-
-import envs  # noqa: E402
-from hetpg import domains, render  # noqa: E402
+import envs
+from envs import common
+from hetpg import domains, render
+from hetpg.data import collect
 
 SCRIPT = pathlib.Path(__file__).resolve().parent.parent / "scripts" / "render.py"
 
@@ -63,17 +63,24 @@ def test_noise_markers_are_in_the_scene_and_the_frame():
         np.testing.assert_allclose(markers, np.array(overlay.measurements))
         # Markers are the USBL measurements: near the true positions, but scattered (sigma >= 1 m).
         errors = np.linalg.norm((markers - np.array(overlay.positions))[:, :2], axis=1)
-        assert np.all(errors < 6 * render.noise_sd(60.0)) and errors.mean() > 0.3
+        sigma = common.usbl_noise_sd(60.0, *common.usbl_noise_parameters(env.physics))
+        assert np.all(errors < 6 * sigma) and errors.mean() > 0.3
         decorated = renderer.frame(overlay)
         plain = renderer.frame(None)
     assert _magenta(decorated).sum() > 50
     assert _magenta(plain).sum() == 0
 
 
-def test_noise_sd_matches_the_model_config():
-    env = envs.load("point", "navigate")
-    assert render.usbl_noise_parameters(env.physics.model.ptr) == (1.0, 1e-4)
-    np.testing.assert_allclose(render.noise_sd([0.0, 100.0]), [1.0, np.e])
+def test_video_returns_are_the_true_episode_returns(tmp_path):
+    domain = domains.get("point")
+    result = render.render_video("point", domain.make_policy(), tmp_path / "v.gif", width=64,
+                                 height=48, episodes=2, seed=5, progress=False)
+    env = domain.make_env("fixed", 5)  # the same environment seed: episodes 1 and 2 replayed
+    expected = []
+    for _ in range(2):
+        log = collect(env, domain, domain.make_policy(), 1)
+        expected.append(log.rewards.sum())
+    np.testing.assert_allclose(result.returns, expected, rtol=1e-12)
 
 
 @pytest.mark.parametrize("name, kind", [("clip.gif", "gif"), ("frames", "png")])

@@ -1,8 +1,8 @@
 """Figures from run directories: learning curves (Fig. 2), trajectories (Fig. 4), model error (Fig. 3a).
 
-    python scripts/plot.py curves runs/usv-*-s* --out fig2.png --pdf
-    python scripts/plot.py trajectories runs/usv-het-n10-s0 --out fig4.png
-    python scripts/plot.py model-error runs/usv-*-n*-s* --out fig3a.png
+    hetpg-plot curves runs/usv-*-s* --out fig2.png --pdf
+    hetpg-plot trajectories runs/usv-het-n10-s0 --out fig4.png
+    hetpg-plot model-error runs/usv-*-n*-s* --out fig3a.png
 
 curves: one panel per (domain, N), one line per model, mean and a band (one standard deviation,
 or --band ci: the 95 % interval of the mean) over seeds. trajectories: the initial and final
@@ -15,11 +15,12 @@ import pathlib
 import sys
 
 from hetpg import plot
+from hetpg.cli import non_negative_int
 from hetpg.runs import RunDirectoryError
 
 
 def parser():
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0],
+    p = argparse.ArgumentParser(prog="hetpg-plot", description=__doc__.splitlines()[0],
                                 formatter_class=argparse.RawDescriptionHelpFormatter,
                                 epilog="\n".join(__doc__.splitlines()[1:]))
     sub = p.add_subparsers(dest="figure", required=True)
@@ -36,8 +37,9 @@ def parser():
     curves.add_argument("--band", choices=("std", "ci"), default="std",
                         help="band over seeds: one s.d. (std) or the 95%% CI of the mean (ci)")
     trajectories = common("trajectories", "x-y paths over sigma(r) (Fig. 4)", many=False)
-    trajectories.add_argument("--seed", type=int, default=0, help="environment seed")
-    trajectories.add_argument("--snapshots", type=int, default=4,
+    trajectories.add_argument("--seed", type=non_negative_int, default=0,
+                              help="environment seed")
+    trajectories.add_argument("--snapshots", type=non_negative_int, default=4,
                               help="intermediate updates shown (needs policies.npz)")
     common("model-error", "one-step MSE against N (Fig. 3a)")
     return p

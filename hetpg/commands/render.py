@@ -1,15 +1,15 @@
 """Renders a policy's episodes in the true environment to a video (offscreen, EGL by default).
 
-    python scripts/render.py --run runs/usv-het-n10-s0 --out usv.mp4   # the run's final policy
-    python scripts/render.py --domain auv --out auv.mp4                 # the default initial policy
-    python scripts/render.py --domain usv --out usv.gif --camera overhead --episodes 3
-    python scripts/render.py --domain point --out frames/               # a folder of PNG frames
+    hetpg-render --run runs/usv-het-n10-s0 --out usv.mp4   # the run's final policy
+    hetpg-render --domain auv --out auv.mp4                 # the default initial policy
+    hetpg-render --domain usv --out usv.gif --camera overhead --episodes 3
+    hetpg-render --domain point --out frames/               # a folder of PNG frames
 
 One frame per control step (physics substeps in between), so at --fps 10 the point robot and
 the USV (Delta = 0.5 s) play 5x faster than real time and the AUV (Delta = 0.2 s) 2x. The video
 shows the trail of true positions, the USBL measurements (magenta; the latest three larger) and
 a magenta circle of radius sigma(r), the noise standard deviation at the robot (hetpg/render.py).
-MUJOCO_GL defaults to egl; set MUJOCO_GL=osmesa for the software fallback.
+MUJOCO_GL defaults to egl without a display; set MUJOCO_GL=osmesa for the software fallback.
 """
 
 import argparse
@@ -17,28 +17,26 @@ import os
 import pathlib
 import sys
 
-os.environ.setdefault("MUJOCO_GL", "egl")
-
 try:
     from hetpg import domains, render
-    from hetpg.cli import positive_float, positive_int
+    from hetpg.cli import non_negative_int, positive_float, positive_int
     from hetpg.runs import RunDirectoryError, read_config, read_policy
 except (ImportError, RuntimeError, OSError) as _error:
     # mujoco refuses an unknown MUJOCO_GL, and dm_control an unusable EGL, when first imported.
     if "GL" not in str(_error):
         raise
-    sys.exit(f"render.py: error: no OpenGL backend for MUJOCO_GL="
+    sys.exit(f"hetpg-render: error: no OpenGL backend for MUJOCO_GL="
              f"{os.environ.get('MUJOCO_GL')!r}: {_error}\nOn a machine without a GPU or display "
              "use MUJOCO_GL=egl (Mesa's llvmpipe); if EGL is unavailable, use the software "
              "fallback: apt-get install libosmesa6 and run with MUJOCO_GL=osmesa.")
 
 
 def parser():
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0],
+    p = argparse.ArgumentParser(prog="hetpg-render", description=__doc__.splitlines()[0],
                                 formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     p.add_argument("--run", type=pathlib.Path, default=None,
                    help="run directory: render its final policy (policy.npz)")
-    p.add_argument("--domain", choices=sorted(domains.DOMAINS), default=None,
+    p.add_argument("--domain", choices=domains.NAMES, default=None,
                    help="domain (with no --run: its default initial policy)")
     p.add_argument("--out", required=True,
                    help="output: .mp4 (H.264), .gif, or a folder (no suffix / trailing /) of PNGs")
@@ -48,7 +46,8 @@ def parser():
     p.add_argument("--fps", type=positive_float, default=render.DEFAULT_FPS,
                    help="video frame rate (one frame per control step)")
     p.add_argument("--episodes", type=positive_int, default=1, help="episodes back to back")
-    p.add_argument("--seed", type=int, default=0, help="environment (USBL noise) seed")
+    p.add_argument("--seed", type=non_negative_int, default=0,
+                   help="environment (USBL noise) seed")
     p.add_argument("--steps", type=positive_int, default=None,
                    help="control steps per episode (default: the run's or the task's horizon)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
