@@ -9,6 +9,8 @@ with) and the :class:`Navigate` task of the paper (Sec. 3.1).
 """
 
 import collections
+import math
+import numbers
 import pathlib
 
 import mujoco
@@ -60,11 +62,49 @@ def _read_assets():
 ASSETS = _read_assets()
 
 
+def check_time_limit(time_limit):
+    """`time_limit` [s] as a float; ValueError unless it is a number > 0 (inf: endless episodes)."""
+    # dm_control compares the step count with time_limit / control_timestep: NaN never ends an
+    # episode and a limit <= 0 ends it after one step.
+    if (
+        isinstance(time_limit, (bool, np.bool_))
+        or not isinstance(time_limit, numbers.Real)
+        or math.isnan(time_limit)
+        or not time_limit > 0
+    ):
+        raise ValueError(
+            f"time_limit: expected a number of seconds > 0 (float('inf') for endless episodes), "
+            f"got {time_limit!r}"
+        )
+    return float(time_limit)
+
+
+def check_random(random):
+    """`random` unchanged if dm_control's ``base.Task`` takes it; ValueError naming it otherwise.
+
+    Accepted: None (fresh entropy), an integer seed in [0, 2**32) or a ``numpy.random.RandomState``
+    (the suite's tasks draw through its ``randint``/``uniform``).
+    """
+    if random is None or isinstance(random, np.random.RandomState):
+        return random
+    if isinstance(random, numbers.Integral) and not isinstance(random, (bool, np.bool_)):
+        if 0 <= random < 2**32:
+            return random
+    raise ValueError(
+        "random: expected None, an integer seed in [0, 2**32) or a numpy.random.RandomState, "
+        f"got {random!r}"
+    )
+
+
 def make_environment(physics, task, time_limit, control_timestep, environment_kwargs):
-    """One ``control.Environment`` for a domain's factory; `environment_kwargs` override."""
+    """One ``control.Environment`` for a domain's factory; `environment_kwargs` override.
+
+    ValueError for a `time_limit` (here or in `environment_kwargs`) that is not a number > 0.
+    """
     _plugins.load()
     kwargs = dict(time_limit=time_limit, control_timestep=control_timestep)
     kwargs.update(environment_kwargs or {})
+    kwargs["time_limit"] = check_time_limit(kwargs["time_limit"])
     return control.Environment(physics, task, **kwargs)
 
 
@@ -240,7 +280,7 @@ class Navigate(base.Task):
             raise ValueError(f"start: expected 'fixed' or 'uniform', got {start!r}")
         self._start = start
         self._action_spec = None
-        super().__init__(random=random)
+        super().__init__(random=check_random(random))
 
     def initialize_episode(self, physics):
         self.place_goal(physics)

@@ -38,6 +38,47 @@ def test_unknown_names_list_the_known_ones():
         envs.load("usv", "navigate", task_kwargs={"start": "anywhere"})
 
 
+@pytest.mark.parametrize("domain, task", TASKS)
+@pytest.mark.parametrize("bad", [float("nan"), -1.0, 0, -float("inf"), "10", None, True])
+@pytest.mark.parametrize("where", ["task_kwargs", "environment_kwargs"])
+def test_a_time_limit_that_is_not_a_positive_number_is_refused(domain, task, bad, where):
+    kwargs = {where: {"time_limit": bad}}
+    with pytest.raises(ValueError, match=r"time_limit: expected a number of seconds > 0.*got"):
+        envs.load(domain, task, **kwargs)
+
+
+def test_an_infinite_time_limit_gives_an_endless_episode():
+    env = envs.load("point", "navigate", task_kwargs={"random": 0, "time_limit": float("inf")})
+    env.reset()
+    steps = [env.step(np.zeros(2)) for _ in range(3 * envs.point.HORIZON)]
+    assert all(s.step_type == dm_env.StepType.MID for s in steps)
+
+
+@pytest.mark.parametrize("time_limit", [1, np.float32(2.0), 2.5])
+def test_a_finite_time_limit_ends_the_episode_at_that_time(time_limit):
+    env = envs.load("point", "navigate", task_kwargs={"random": 0, "time_limit": time_limit})
+    env.reset()
+    steps = 0
+    while not env.step(np.zeros(2)).last():
+        steps += 1
+    # dm_control ends an episode at the first step whose count reaches time_limit / dt.
+    assert steps + 1 == int(np.ceil(float(time_limit) / envs.point.CONTROL_TIMESTEP))
+
+
+@pytest.mark.parametrize("bad", [-1, 2**32, 1.5, "0", [1, 2], True, np.random.default_rng(0)])
+def test_a_bad_random_is_a_clear_error(bad):
+    expected = r"random: expected None, an integer seed in \[0, 2\*\*32\) or a .*RandomState"
+    with pytest.raises(ValueError, match=expected):
+        envs.load("usv", "navigate", task_kwargs={"random": bad})
+
+
+@pytest.mark.parametrize("random", [None, 0, np.int64(7), 2**32 - 1, np.random.RandomState(3)])
+def test_every_documented_random_is_accepted(random):
+    env = envs.load("usv", "navigate", task_kwargs={"random": random})
+    assert isinstance(env.task.random, np.random.RandomState)
+    env.reset()
+
+
 def _episode(env, seed):
     """Observations, rewards and true states of one episode under seeded random actions."""
     spec = env.action_spec()

@@ -19,6 +19,7 @@ from envs import common
 from envs._plugins import USBL_PLUGIN
 
 FAILURE_PROBABILITY = 1e-6
+MODULES = {"point": envs.point, "usv": envs.usv, "auv": envs.auv}
 SAMPLES = 4000
 
 XML = """
@@ -191,11 +192,102 @@ def test_reseed_usbl_restarts_stream():
         ({"seed": -3}, "site", "transponder", "seed"),
         ({"beacon": "nowhere"}, "site", "transponder", "beacon"),
         ({}, "body", "vehicle", "must be attached to a site"),
+        ({"max_range": 0}, "site", "transponder", "max_range.*> 0"),
+        ({"max_range": -5}, "site", "transponder", "max_range.*> 0"),
+        ({"max_range": "inf"}, "site", "transponder", "max_range"),
+        ({"max_range": "far"}, "site", "transponder", "max_range"),
     ],
 )
 def test_bad_config_is_a_clear_error(config, objtype, objname, message):
     with pytest.raises(ValueError, match=message):
         make_model(config, objtype=objtype, objname=objname)
+
+
+# The largest |standard normal| the plugin's Box-Muller can draw: its u1 is at least 2^-53.
+LARGEST_NORMAL = np.sqrt(-2 * np.log(2.0**-53))
+LN_DBL_MAX = np.log(np.finfo(np.float64).max)
+DEFAULT_MAX_RANGE = 2000.0
+
+
+def largest_alpha_x(alpha_a, max_range):
+    """The largest alpha_x whose sigma(max_range) * LARGEST_NORMAL is a finite double."""
+    exponent = LN_DBL_MAX if alpha_a == 0 else min(
+        LN_DBL_MAX, LN_DBL_MAX - np.log(LARGEST_NORMAL) - np.log(alpha_a)
+    )
+    return exponent / max_range**2
+
+
+@pytest.mark.parametrize(
+    "config, max_range",
+    [
+        # The issue's case: sigma(40 sqrt 2) = exp(3200) is inf, the reading +-inf.
+        ({"alpha_x": 1}, DEFAULT_MAX_RANGE),
+        # 0 * exp(3200) is NaN.
+        ({"alpha_a": 0, "alpha_x": 1}, DEFAULT_MAX_RANGE),
+        ({"alpha_a": 1e-6, "alpha_x": 1.0001 * largest_alpha_x(1e-6, DEFAULT_MAX_RANGE)},
+         DEFAULT_MAX_RANGE),
+        ({"alpha_x": 1.0001 * largest_alpha_x(1.0, DEFAULT_MAX_RANGE)}, DEFAULT_MAX_RANGE),
+        ({"alpha_x": 1e-4, "max_range": 3000}, 3000.0),
+        ({"alpha_x": 1, "max_range": 27}, 27.0),
+    ],
+)
+def test_noise_that_overflows_within_max_range_is_refused(config, max_range):
+    alpha_a = float(config.get("alpha_a", PAPER_ALPHA_A))
+    bound = largest_alpha_x(alpha_a, max_range)
+    expected = (
+        rf"overflows within max_range = {max_range:g} m.*valid: alpha_x <= {bound:.6g} 1/m\^2"
+    )
+    with pytest.raises(ValueError, match=expected):
+        make_model(config)
+
+
+@pytest.mark.parametrize(
+    "alpha_a, max_range",
+    [(1.0, DEFAULT_MAX_RANGE), (0.0, DEFAULT_MAX_RANGE), (3.0, 26.0), (1e-6, 40.0)],
+)
+def test_noise_just_inside_the_bound_is_accepted_and_finite_at_max_range(alpha_a, max_range):
+    alpha_x = 0.9999 * largest_alpha_x(alpha_a, max_range)
+    model = make_model({"alpha_a": alpha_a, "alpha_x": alpha_x, "max_range": max_range})
+    readings, noise = planar_noise(model, max_range, n=200)
+    assert np.all(np.isfinite(readings))
+    if alpha_a > 0:  # the noise really is that large: sd within a factor 2 of sigma(max_range)
+        # Scaled first: the squares of noise near DBL_MAX overflow.
+        assert 0.5 < np.std(noise / sigma(max_range, alpha_a, alpha_x)) < 2
+
+
+def test_paper_noise_is_accepted_up_to_the_default_max_range():
+    assert PAPER_ALPHA_X <= largest_alpha_x(PAPER_ALPHA_A, DEFAULT_MAX_RANGE)
+    readings, _ = planar_noise(make_model(), DEFAULT_MAX_RANGE, n=50)
+    assert np.all(np.isfinite(readings))
+
+
+@pytest.mark.parametrize("domain", ["point", "usv", "auv"])
+def test_no_vehicle_leaves_the_default_max_range_in_an_episode(domain):
+    """The default max_range covers the sensor's use: full action from a corner of the start box."""
+    env = envs.load(domain, "navigate", task_kwargs={"random": 0})
+    _, instance = common.usbl_instance(env.physics)
+    max_range = float(common.plugin_config(env.physics, instance)["max_range"])
+    assert max_range == DEFAULT_MAX_RANGE
+    spec = env.action_spec()
+    farthest = 0.0
+    for corner in env.task.STATE_BOX:
+        for action in (spec.minimum, spec.maximum):
+            env.reset()
+            env.task.set_state(env.physics, np.array(corner, dtype=np.float64))
+            for _ in range(MODULES[domain].HORIZON):
+                timestep = env.step(action)
+                farthest = max(farthest, np.hypot(*env.physics.transponder_position()[:2]))
+                assert np.all(np.isfinite(timestep.observation["usbl"]))
+            assert timestep.last()
+    assert 0 < farthest < max_range
+
+
+def test_an_overflowing_domain_model_fails_to_compile_through_dm_control():
+    xml, assets = envs.point.get_model_and_assets()
+    bad = xml.replace('<config key="alpha_x" value="1e-4"/>', '<config key="alpha_x" value="1"/>')
+    assert bad != xml
+    with pytest.raises(ValueError, match=r"hetpg\.usbl: .*overflows within max_range"):
+        envs.point.Physics.from_xml_string(bad, assets)
 
 
 # Sec. 3.1's alpha_a, alpha_x: the plugin's defaults for an attribute the XML omits.
@@ -205,12 +297,12 @@ PAPER_ALPHA_A, PAPER_ALPHA_X = 1.0, 1e-4
 @pytest.mark.parametrize(
     "config, expected",
     [
-        ({"alpha_a": 2.5, "alpha_x": 3e-4, "seed": 5}, (2.5, 3e-4)),
+        ({"alpha_a": 2.5, "alpha_x": 1.5e-4, "seed": 5}, (2.5, 1.5e-4)),
         # Keys in another order than the plugin declares them.
-        ({"beacon": "beacon", "seed": 5, "alpha_x": 3e-4, "alpha_a": 2.5}, (2.5, 3e-4)),
+        ({"beacon": "beacon", "seed": 5, "alpha_x": 1.5e-4, "alpha_a": 2.5}, (2.5, 1.5e-4)),
         # A missing or empty attribute takes the plugin's default.
-        ({"seed": 5, "alpha_x": 3e-4}, (PAPER_ALPHA_A, 3e-4)),
-        ({"alpha_x": 3e-4, "alpha_a": 2.5}, (2.5, 3e-4)),
+        ({"seed": 5, "alpha_x": 1.5e-4}, (PAPER_ALPHA_A, 1.5e-4)),
+        ({"alpha_x": 1.5e-4, "alpha_a": 2.5}, (2.5, 1.5e-4)),
         ({"alpha_a": 2.5, "alpha_x": ""}, (2.5, PAPER_ALPHA_X)),
         ({}, (PAPER_ALPHA_A, PAPER_ALPHA_X)),
     ],
@@ -238,7 +330,7 @@ def test_plugin_config_lists_every_declared_attribute_in_order():
     model = make_model({"seed": 9, "alpha_a": 2.5})
     _, instance = common.usbl_instance(model)
     assert common.plugin_config(model, instance) == {
-        "alpha_a": "2.5", "alpha_x": "1e-4", "seed": "9", "beacon": "beacon",
+        "alpha_a": "2.5", "alpha_x": "1e-4", "seed": "9", "beacon": "beacon", "max_range": "2000",
     }
 
 

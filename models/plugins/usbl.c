@@ -10,10 +10,14 @@
 //   sigma(r) = alpha_a * exp(alpha_x * r^2),   r = horizontal distance transponder-beacon.
 //
 // Config attributes (each parsed once, in init, and range-checked; defaults in kUsblDefaults):
-//   alpha_a  noise scale [m], finite, >= 0
-//   alpha_x  noise growth [1/m^2], finite, >= 0
-//   seed     integer in [0, 2^53), the noise stream at reset
-//   beacon   name of the beacon site
+//   alpha_a    noise scale [m], finite, >= 0
+//   alpha_x    noise growth [1/m^2], finite, >= 0
+//   seed       integer in [0, 2^53), the noise stream at reset
+//   beacon     name of the beacon site
+//   max_range  largest r [m] at which readings must be finite, finite, > 0
+// and together: every reading within max_range is finite, i.e. sigma(max_range) times the largest
+// normal draw (8.57) is a finite double: alpha_x max_range^2 <= min(ln(DBL_MAX / (8.57 alpha_a)),
+// ln(DBL_MAX) = 709.78). Beyond max_range the formula still applies, unchecked.
 //
 // Random numbers: counter-based. The plugin state (d->plugin_state, 2 numbers per instance) is
 // [seed, counter], both exact integers stored as mjtNum. Every evaluation hashes (seed, counter)
@@ -22,6 +26,7 @@
 // identically, and a task reseeds an episode by writing a new seed into state[0] and 0 into
 // state[1] after the reset (envs/common.py does this). No global rand().
 
+#include <float.h>
 #include <math.h>
 #include <stdint.h>
 #include <stdlib.h>
@@ -35,8 +40,9 @@
 #define USBL_SEED_MAX 9007199254740992.0  // 2^53: largest range of exact integers in a double
 
 // Defaults: Sec. 3.1's alpha_a = 1 m, alpha_x = 1e-4 m^-2.
-static const char* const kUsblNames[] = {"alpha_a", "alpha_x", "seed", "beacon"};
-static const char* const kUsblDefaults[] = {"1", "1e-4", "0", "beacon"};
+// max_range: beyond any vehicle's reach in a default episode (point robot, full action: 1.65 km).
+static const char* const kUsblNames[] = {"alpha_a", "alpha_x", "seed", "beacon", "max_range"};
+static const char* const kUsblDefaults[] = {"1", "1e-4", "0", "beacon", "2000"};
 _Static_assert(sizeof(kUsblNames) == sizeof(kUsblDefaults), "one default per attribute");
 const HetpgAttributes hetpg_usbl_attributes = {
     HETPG_USBL_PLUGIN, sizeof(kUsblNames) / sizeof(kUsblNames[0]), kUsblNames, kUsblDefaults};
@@ -45,6 +51,7 @@ typedef struct {
   mjtNum alpha_a;
   mjtNum alpha_x;
   mjtNum seed;
+  mjtNum max_range;
   int beacon_site;
   int site;        // transponder site
   int sensor_adr;  // address in d->sensordata
@@ -73,6 +80,24 @@ static void gaussian_pair(mjtNum seed, mjtNum counter, mjtNum out[2]) {
   double angle = 2 * mjPI * u2;
   out[0] = radius * cos(angle);
   out[1] = radius * sin(angle);
+}
+
+// Largest |standard normal| gaussian_pair returns: u1 >= 2^-53, so radius <= sqrt(2 * 53 ln 2).
+static double largest_normal(void) { return sqrt(106.0 * log(2.0)); }
+
+// Largest alpha_x * r^2 whose sigma, times the largest normal draw, is a finite double (and whose
+// exp() is: alpha_a = 0 times an infinite exp() is NaN).
+static double largest_exponent(mjtNum alpha_a) {
+  double finite_exp = log(DBL_MAX);
+  if (alpha_a <= 0) return finite_exp;
+  return fmin(finite_exp, log(DBL_MAX / largest_normal()) - log(alpha_a));
+}
+
+// 1 when every reading within max_range is finite. sigma grows with r, so r = max_range bounds it.
+static int usbl_noise_is_finite(const UsblConfig* cfg) {
+  double exponent = cfg->alpha_x == 0 ? 0 : cfg->alpha_x * cfg->max_range * cfg->max_range;
+  double sigma = cfg->alpha_a * exp(exponent);
+  return exponent <= largest_exponent(cfg->alpha_a) && isfinite(sigma * largest_normal());
 }
 
 static int usbl_nstate(const mjModel* m, int instance) {
@@ -106,6 +131,21 @@ static int usbl_init(const mjModel* m, mjData* d, int instance) {
   if (cfg.seed != floor(cfg.seed)) {
     mju_error(HETPG_USBL_PLUGIN ": attribute 'seed' must be an integer in [0, 2^53), got %g",
               cfg.seed);
+    return -1;
+  }
+  cfg.max_range = hetpg_read_number(m, instance, attributes, "max_range", -INFINITY, INFINITY);
+  if (!(cfg.max_range > 0)) {
+    mju_error(HETPG_USBL_PLUGIN ": attribute 'max_range' must be a finite number > 0 [m], got %g",
+              cfg.max_range);
+    return -1;
+  }
+  if (!usbl_noise_is_finite(&cfg)) {
+    double exponent = largest_exponent(cfg.alpha_a);
+    mju_error(HETPG_USBL_PLUGIN ": the noise sd alpha_a * exp(alpha_x * r^2) overflows within "
+              "max_range = %g m (alpha_a = %g, alpha_x = %g); valid: alpha_x <= %.6g 1/m^2 at "
+              "this alpha_a and max_range, or max_range <= %.6g m at this alpha_x",
+              cfg.max_range, cfg.alpha_a, cfg.alpha_x, exponent / (cfg.max_range * cfg.max_range),
+              sqrt(exponent / cfg.alpha_x));
     return -1;
   }
 
