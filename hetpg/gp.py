@@ -7,6 +7,7 @@ Two models with a scikit-learn-like interface::
     hgp = HeteroscedasticGP(seed=0).fit(X, Y, init=previous_model)
     mean, var = hgp.predict(Xs)             # Eq. 1
     hgp.noise_variance(Xs)                  # g(x*) = exp(mu_h(x*))
+    same = from_state(hgp.state())          # arrays + JSON scalars, no pickle (see below)
 
 Every output column is an independent GP with its own hyperparameters (paper Sec. 2: "the
 analysis can be replicated for each additional dimension"). The kernel, the evidence (Eq. 6)
@@ -53,17 +54,77 @@ starting hyperparameters; ``HeteroscedasticGP`` keeps its starting theta_f and t
 makes one E step (z from the starting f-process, the h-process conditioned on that z), after
 which ``||delta theta_f|| = 0`` meets the stopping rule.
 
+Supported input range. Training ``X`` and ``Y`` must satisfy ``|value| <= MAX_ABS_VALUE``
+(1e150), so that the standardisation's sum of squares cannot overflow (for any n below 4e7);
+query inputs ``Xs`` must lie within ``MAX_STANDARDISED_INPUT`` (1e100) training standard
+deviations of the training mean in every column, so that the kernel's squared distances stay
+finite at every length scale above 1e-50 (the box allows 1e-3). Beyond about 40 length
+scales the kernel is exactly 0 anyway, so within the box the bound changes no prediction.
+Values outside these ranges raise a ValueError naming ``X``, ``Y`` or ``Xs``.
+
+Saved state. ``model.state()`` is the documented, versioned description of a fitted model
+independent of its private attributes: a flat dict whose values are numpy arrays (float64 or
+int64, never object arrays) or JSON scalars (str, int, float, bool, None). A checkpoint stores
+the arrays in an ``.npz`` (read back with ``allow_pickle=False``) and the rest as JSON;
+``from_state(state)`` rebuilds the fitted model, recomputing its Cholesky factors from the data
+and hyperparameters, and predicts, evaluates and warm-starts bit for bit as the original.
+``STATE_VERSION`` is bumped whenever this layout changes; ``from_state`` refuses other versions.
+n training points, d inputs, m outputs; "standardised" as above:
+
+=====================  =========  ===============================================================
+key                    value      meaning
+=====================  =========  ===============================================================
+``format``             str        ``"hetpg.gp"`` (``STATE_FORMAT``)
+``version``            int        ``STATE_VERSION`` (1)
+``class``              str        ``"GP"`` or ``"HeteroscedasticGP"``
+constructor arguments  scalars    every ``__init__`` argument by name; ``seed`` an int or None
+``X``                  (n, d)     standardised training inputs (float64)
+``Y``                  (n, m)     standardised training targets (float64)
+``x_mean, x_std``      (d,)       input standardisation (std > 0; 1 for constant columns)
+``y_mean, y_std``      (m,)       target standardisation (std > 0)
+``y_was_1d``           bool       Y was (n,): outputs are returned as (k,) and floats
+GP only:
+``hyperparameters``    (m, d+2)   ``hyperparameters_``
+HeteroscedasticGP only:
+``f_hyperparameters``  (m, d+1)   ``f_hyperparameters_``
+``h_hyperparameters``  (m, d+2)   ``h_hyperparameters_``
+``z``                  (n, m)     ``z_``, the last E step's log-variance observations
+``z_mean, z_std``      (m,)       the standardisation of z the h-process is conditioned on
+``n_iter_per_output``  (m,) int   ``n_iter_per_output_``
+``delta_theta``        (m,)       ``delta_theta_``
+``n_iter``             int        ``n_iter_`` (= max of ``n_iter_per_output``)
+``converged``          bool       ``converged_``
+=====================  =========  ===============================================================
+
+Pickling still works (checkpoints written before the state existed are pickles), but nothing
+depends on it.
+
 Only numpy and scipy (through ``hetpg.kernels``) are used; no global state is changed (BLAS
 threads included).
 """
 
+import numbers
 import warnings
 
 import numpy as np
 
 from hetpg.kernels import DEFAULT_JITTER, DEFAULT_MAX_JITTER, OPTIMIZERS, Evidence, Posterior
 
-__all__ = ["GP", "HeteroscedasticGP", "ConvergenceWarning"]
+__all__ = ["GP", "HeteroscedasticGP", "ConvergenceWarning", "from_state", "STATE_FORMAT",
+           "STATE_VERSION"]
+
+STATE_FORMAT = "hetpg.gp"
+"""The ``format`` entry of every ``state()``."""
+
+STATE_VERSION = 1
+"""The layout version of ``state()`` (module docstring); bumped whenever the layout changes."""
+
+MAX_ABS_VALUE = 1e150
+"""Largest |value| of training X and Y: their standardisation (a sum of squares) stays finite."""
+
+MAX_STANDARDISED_INPUT = 1e100
+"""Largest |(x - mean) / std| of a query input: squared distances over length scales down to
+1e-50 stay finite (float64 overflows at 1.8e308)."""
 
 STD_FLOOR = 1e-12
 """Standard deviations below this are replaced by 1 when standardising (constant columns)."""
@@ -114,6 +175,31 @@ def _as_inputs(X, name="X", n_features=None):
     return X
 
 
+def _largest_excess(A, limit, scale=1.0):
+    """None if every |A| / scale <= limit, else (largest |A| / scale, its column).
+
+    The comparison is made as |A| > limit * scale, so huge values are refused without
+    overflowing (and warning) first.
+    """
+    magnitude = np.abs(A)
+    if not np.any(magnitude > limit * scale):
+        return None
+    with np.errstate(over="ignore"):
+        worst = np.max(magnitude / scale, axis=0)
+    column = int(np.argmax(worst))
+    return worst[column], column
+
+
+def _check_training_magnitude(A, name):
+    """Refuse training values A: (n, p) whose standardisation would overflow."""
+    excess = _largest_excess(A, MAX_ABS_VALUE)
+    if excess is not None:
+        raise ValueError(
+            f"{name} has values of magnitude up to {excess[0]:.3g} (column {excess[1]}); "
+            f"supported are |{name}| <= {MAX_ABS_VALUE:.0e} (larger values overflow the "
+            f"standardisation)")
+
+
 def _as_training_data(X, Y):
     """Validate training data; return X (n, d), Y (n, m) and whether Y was 1-D."""
     X = _as_inputs(X, "X")
@@ -129,6 +215,8 @@ def _as_training_data(X, Y):
         raise ValueError(f"at least 2 training points are needed; got {X.shape[0]}")
     if X.shape[1] < 1 or (Y.ndim == 2 and Y.shape[1] < 1):
         raise ValueError(f"X and Y need at least one column; got X {X.shape} and Y {Y.shape}")
+    _check_training_magnitude(X, "X")
+    _check_training_magnitude(Y[:, None] if Y.ndim == 1 else Y, "Y")
     return X, (Y[:, None] if Y.ndim == 1 else Y), Y.ndim == 1
 
 
@@ -203,8 +291,16 @@ class _Standardised:
                 f"this {type(self).__name__} is not fitted yet: call fit(X, Y) before using it")
 
     def _query(self, Xs):
+        """Xs: (k, d) validated and standardised (see the module's supported input range)."""
         self._check_fitted()
-        return (_as_inputs(Xs, "Xs", self.n_features_in_) - self._x_mean) / self._x_std
+        centred = _as_inputs(Xs, "Xs", self.n_features_in_) - self._x_mean
+        excess = _largest_excess(centred, MAX_STANDARDISED_INPUT, self._x_std)
+        if excess is not None:
+            raise ValueError(
+                f"Xs has values {excess[0]:.3g} training standard deviations from the training "
+                f"mean (column {excess[1]}); supported are at most {MAX_STANDARDISED_INPUT:.0e} "
+                f"(farther ones overflow the kernel's squared distances)")
+        return centred / self._x_std
 
     def _training_inputs(self):
         """The training inputs in user units, (n, d), as the standardised ones map back."""
@@ -222,6 +318,33 @@ class _Standardised:
 
     def _shape_per_output(self, a):
         return float(a[0]) if self._y_was_1d else a
+
+    # -- saved state (module docstring) ---------------------------------------------------------
+
+    def state(self):
+        """The fitted model as a flat dict of numpy arrays and JSON scalars, in the layout of
+        the module docstring (version ``STATE_VERSION``); ``from_state`` rebuilds the model.
+
+        The arrays are copies. Raises ValueError if the model is not fitted, or if its ``seed``
+        is not an int or None (a numpy.random.Generator's stream position cannot be saved).
+        """
+        self._check_fitted()
+        state = {"format": STATE_FORMAT, "version": STATE_VERSION, "class": self._STATE_CLASS}
+        for name, kind in self._STATE_SETTINGS:
+            state[name] = _setting_to_state(kind, getattr(self, name))
+        state.update(X=self._X, Y=self._Y, x_mean=self._x_mean, x_std=self._x_std,
+                     y_mean=self._y_mean, y_std=self._y_std, y_was_1d=bool(self._y_was_1d))
+        state.update(self._fitted_state())
+        return {key: np.array(value, dtype=np.int64 if value.dtype.kind in "iu" else np.float64)
+                if isinstance(value, np.ndarray) else value for key, value in state.items()}
+
+    def _restore_data(self, values):
+        """Set the training data and standardisation from validated state values."""
+        self._X, self._Y = values["X"], values["Y"]
+        self._x_mean, self._x_std = values["x_mean"], values["x_std"]
+        self._y_mean, self._y_std = values["y_mean"], values["y_std"]
+        self._y_was_1d = values["y_was_1d"]
+        self.n_features_in_, self.n_outputs_ = self._X.shape[1], self._Y.shape[1]
 
     def _log_marginal_likelihood(self, theta, eval_gradient):
         """Eq. 6 of every output at theta: (m, p), in original units; see the public method."""
@@ -254,6 +377,12 @@ class GP(_Standardised):
         units, settable (re-conditions the model).
     n_features_in_, n_outputs_ : d and m.
     """
+
+    _STATE_CLASS = "GP"
+    _STATE_SETTINGS = (("optimizer", "optimizer"), ("n_restarts", "int"), ("seed", "seed"),
+                       ("jitter", "number"), ("max_jitter", "number"))
+    _STATE_ARRAYS = (("hyperparameters", ("m", "d+2"), "finite"),)
+    _STATE_SCALARS = ()
 
     def __init__(self, optimizer="L-BFGS-B", n_restarts=0, seed=None, jitter=DEFAULT_JITTER,
                  max_jitter=DEFAULT_MAX_JITTER):
@@ -296,6 +425,13 @@ class GP(_Standardised):
             g = self._noise_of(init)
             return np.c_[theta_f, 0.5 * np.log(np.maximum(g.mean(0), NOISE_VARIANCE_FLOOR))]
         return _as_hyperparameters(init, m, d + 2, "init")
+
+    def _fitted_state(self):
+        return {"hyperparameters": self._theta}
+
+    def _restore(self, values):
+        self._restore_data(values)
+        self.hyperparameters_ = values["hyperparameters"]  # conditions the posteriors
 
     def _evidence(self, j):
         """Eq. 6 of output j with a learned homoscedastic noise (standardised units)."""
@@ -382,6 +518,17 @@ class HeteroscedasticGP(_Standardised):
     n_iter_ : EM iterations (M steps) of the slowest output; n_iter_per_output_ : (m,).
     converged_ : bool, every output met the tol rule; delta_theta_ : (m,) last ||delta theta_f||.
     """
+
+    _STATE_CLASS = "HeteroscedasticGP"
+    _STATE_SETTINGS = (("n_samples", "int"), ("tol", "number"), ("max_iter", "int"),
+                       ("seed", "seed"), ("optimizer", "optimizer"), ("n_restarts", "int"),
+                       ("jitter", "number"), ("max_jitter", "number"), ("h_optimize", "str"))
+    _STATE_ARRAYS = (("f_hyperparameters", ("m", "d+1"), "finite"),
+                     ("h_hyperparameters", ("m", "d+2"), "finite"),
+                     ("z", ("n", "m"), "finite"), ("z_mean", ("m",), "finite"),
+                     ("z_std", ("m",), "positive"), ("n_iter_per_output", ("m",), "count"),
+                     ("delta_theta", ("m",), "nonnegative"))
+    _STATE_SCALARS = (("n_iter", "int"), ("converged", "bool"))
 
     def __init__(self, n_samples=100, tol=1e-4, max_iter=1000, seed=None, optimizer="L-BFGS-B",
                  n_restarts=0, jitter=DEFAULT_JITTER, max_jitter=DEFAULT_MAX_JITTER,
@@ -533,6 +680,27 @@ class HeteroscedasticGP(_Standardised):
         mu_h = post.training_mean(z_s, noise_var) * self._z_std[output] + self._z_mean[output]
         return post, np.maximum(np.exp(mu_h), NOISE_VARIANCE_FLOOR)
 
+    def _fitted_state(self):
+        return {"f_hyperparameters": self._theta_f, "h_hyperparameters": self._theta_h,
+                "z": self.z_, "z_mean": self._z_mean, "z_std": self._z_std,
+                "n_iter_per_output": self.n_iter_per_output_, "delta_theta": self.delta_theta_,
+                "n_iter": int(self.n_iter_), "converged": bool(self.converged_)}
+
+    def _restore(self, values):
+        counts = values["n_iter_per_output"]
+        if np.any(counts > self.max_iter):
+            raise ValueError(f"state key 'n_iter_per_output' must hold EM iteration counts in "
+                             f"[1, max_iter={self.max_iter}]; got {counts.tolist()}")
+        if values["n_iter"] != counts.max():
+            raise ValueError(f"state key 'n_iter' must be the maximum of 'n_iter_per_output' "
+                             f"({counts.max()}); got {values['n_iter']}")
+        self._restore_data(values)
+        self.z_, self._z_mean, self._z_std = values["z"], values["z_mean"], values["z_std"]
+        self.n_iter_per_output_, self.delta_theta_ = counts, values["delta_theta"]
+        self.n_iter_, self.converged_ = values["n_iter"], values["converged"]
+        self._theta_h = values["h_hyperparameters"]
+        self.f_hyperparameters_ = values["f_hyperparameters"]  # conditions both processes
+
     # -- hyperparameters -------------------------------------------------------------------------
 
     @property
@@ -616,3 +784,144 @@ class HeteroscedasticGP(_Standardised):
                  _as_hyperparameters(f_hyperparameters, self.n_outputs_, self.n_features_in_ + 1,
                                      "f_hyperparameters"))
         return self._log_marginal_likelihood(theta, eval_gradient)
+
+
+# ----------------------------------------------------------------------------------------------
+# Saved state (layout in the module docstring)
+
+_STATE_CLASSES = {cls._STATE_CLASS: cls for cls in (GP, HeteroscedasticGP)}
+_STATE_HEADER = ("format", "version", "class")
+_STATE_DATA_ARRAYS = (("X", ("n", "d"), "finite"), ("Y", ("n", "m"), "finite"),
+                      ("x_mean", ("d",), "finite"), ("x_std", ("d",), "positive"),
+                      ("y_mean", ("m",), "finite"), ("y_std", ("m",), "positive"))
+_STATE_DATA_SCALARS = (("y_was_1d", "bool"),)
+_ARRAY_BOUNDS = {"positive": (0, "> 0"), "nonnegative": (0, ">= 0"), "count": (1, ">= 1")}
+_SETTING_TYPES = {"int": "an integer", "number": "a number", "seed": "an integer or None",
+                  "optimizer": "a string or None", "str": "a string", "bool": "true or false"}
+
+
+def _setting_to_state(kind, value):
+    """A constructor argument as the JSON scalar `state()` stores."""
+    if kind == "seed":
+        if value is None or (isinstance(value, numbers.Integral)
+                             and not isinstance(value, bool)):
+            return None if value is None else int(value)
+        raise ValueError(
+            f"seed={value!r} cannot be saved in a model state: only an int seed or None can "
+            f"(a {type(value).__name__} carries a stream position); construct the model with "
+            f"seed=<int> to save it")
+    if kind == "int":
+        return int(value)
+    if kind == "number":
+        return float(value)
+    return None if value is None else str(value)
+
+
+def _plain(value):
+    """A numpy scalar or 0-d array as the Python scalar it holds."""
+    if isinstance(value, np.generic) or (isinstance(value, np.ndarray) and value.ndim == 0):
+        return value.item()
+    return value
+
+
+def _scalar_from_state(state, key, kind):
+    """state[key] as a Python scalar of `kind`, or ValueError naming the key."""
+    value = _plain(state[key])
+    is_int = isinstance(value, numbers.Integral) and not isinstance(value, bool)
+    valid = {"int": is_int,
+             "number": is_int or isinstance(value, float),
+             "seed": value is None or is_int,
+             "optimizer": value is None or isinstance(value, str),
+             "str": isinstance(value, str),
+             "bool": isinstance(value, bool)}[kind]
+    if not valid:
+        raise ValueError(f"state key {key!r} must be {_SETTING_TYPES[kind]}; got {value!r}")
+    return float(value) if kind == "number" else value
+
+
+def _array_from_state(state, key, shape, kind, dims):
+    """state[key] as a float64 (int64 for counts) copy of shape `shape`, or ValueError naming
+    the key. shape: axis names "n", "d", "m" (an unknown one is read off this array into `dims`)
+    or "d+1", "d+2"."""
+    expected = "(" + ", ".join(shape) + ")"
+    try:
+        array = np.asarray(state[key])
+    except (TypeError, ValueError) as error:
+        raise ValueError(f"state key {key!r} must be an array of shape {expected}; "
+                         f"got {error}") from None
+    integer = kind == "count"
+    if array.dtype.kind not in ("iu" if integer else "iuf"):
+        raise ValueError(f"state key {key!r} must be {'an integer' if integer else 'a numeric'} "
+                         f"array of shape {expected}; got dtype {array.dtype}")
+    if array.ndim != len(shape):
+        raise ValueError(f"state key {key!r} must have shape {expected}; got {array.shape}")
+    for axis, name in zip(array.shape, shape):
+        if "+" not in name:
+            dims.setdefault(name, axis)
+    want = tuple(dims[name[0]] + int(name[2:]) if "+" in name else dims[name] for name in shape)
+    if array.shape != want:
+        raise ValueError(f"state key {key!r} must have shape {expected} = {want}; "
+                         f"got {array.shape}")
+    array = np.array(array, dtype=np.int64 if integer else np.float64)
+    if not np.all(np.isfinite(array)):
+        raise ValueError(f"state key {key!r} contains NaN or inf")
+    if kind in _ARRAY_BOUNDS:
+        low, text = _ARRAY_BOUNDS[kind]
+        if not np.all(array > low if kind == "positive" else array >= low):
+            raise ValueError(f"state key {key!r} must be {text}; got {array.tolist()}")
+    return array
+
+
+def from_state(state):
+    """The fitted GP or HeteroscedasticGP that ``state()`` described (module docstring).
+
+    state: a mapping with the keys of the layout (numpy arrays and Python or numpy scalars, as
+    read back from an ``.npz`` and JSON). The Cholesky factors are recomputed from the data and
+    hyperparameters; the model predicts, evaluates and warm-starts bit for bit as the one
+    saved. Raises ValueError naming the key for a wrong or missing ``format``, an unknown
+    ``version`` or ``class``, a missing or unexpected key, a wrong type or shape, non-finite
+    values, or inconsistent counts (numpy.linalg.LinAlgError, a ValueError too, if the
+    hyperparameters do not give a positive definite kernel matrix).
+    """
+    if not hasattr(state, "keys") or not hasattr(state, "__getitem__"):
+        raise ValueError(f"state must be a dict as returned by state(); got {type(state)}")
+    for key in _STATE_HEADER:
+        if key not in state:
+            raise ValueError(f"state has no key {key!r}: expected a {STATE_FORMAT!r} model "
+                             f"state, version {STATE_VERSION}")
+    header = [_plain(state[key]) for key in _STATE_HEADER]
+    if header[0] != STATE_FORMAT:
+        raise ValueError(f"state key 'format' is {header[0]!r}; expected {STATE_FORMAT!r}")
+    if isinstance(header[1], bool) or header[1] != STATE_VERSION:
+        raise ValueError(f"state key 'version' is {header[1]!r}; this hetpg reads version "
+                         f"{STATE_VERSION} only")
+    if not isinstance(header[2], str) or header[2] not in _STATE_CLASSES:
+        raise ValueError(f"state key 'class' is {header[2]!r}; expected one of "
+                         f"{sorted(_STATE_CLASSES)}")
+    cls = _STATE_CLASSES[header[2]]
+    arrays = _STATE_DATA_ARRAYS + cls._STATE_ARRAYS
+    scalars = cls._STATE_SETTINGS + _STATE_DATA_SCALARS + cls._STATE_SCALARS
+    keys = _STATE_HEADER + tuple(key for key, *_ in arrays) + tuple(key for key, _ in scalars)
+    missing = [key for key in keys if key not in state]
+    if missing:
+        raise ValueError(f"state key {missing[0]!r} is missing (a {cls.__name__} state of "
+                         f"version {STATE_VERSION} has the keys {list(keys)})")
+    unexpected = sorted(set(state.keys()) - set(keys))
+    if unexpected:
+        raise ValueError(f"state has unexpected key(s) {unexpected} (a {cls.__name__} state "
+                         f"of version {STATE_VERSION} has the keys {list(keys)})")
+    values = {key: _scalar_from_state(state, key, kind) for key, kind in scalars}
+    dims = {}
+    for key, shape, kind in arrays:
+        values[key] = _array_from_state(state, key, shape, kind, dims)
+    if dims["n"] < 2 or dims["d"] < 1 or dims["m"] < 1:
+        raise ValueError(f"state keys 'X' and 'Y' must hold at least 2 points, 1 input and 1 "
+                         f"output; got X {values['X'].shape} and Y {values['Y'].shape}")
+    if values["y_was_1d"] and dims["m"] != 1:
+        raise ValueError(f"state key 'y_was_1d' is true but 'Y' has {dims['m']} outputs")
+    try:
+        model = cls(**{name: values[name] for name, _ in cls._STATE_SETTINGS})
+    except ValueError as error:  # the constructor's message names the argument, i.e. the key
+        raise ValueError(f"state: {error}") from None
+    model._restore(values)
+    return model
