@@ -244,12 +244,19 @@ class Trainer:
 
     # -- pieces ------------------------------------------------------------------------------
 
-    def collect(self, seed):
-        """Alg. 2 lines 5-7: N trajectories of the current policy, uniform starts."""
+    def collect(self, seed, policy=None):
+        """Alg. 2 lines 5-7: N trajectories of `policy` (default: the current one), uniform
+        starts."""
         env = self.domain.make_env("uniform", seed, self.config.horizon)
         rng = np.random.default_rng([seed, 1])  # apart from the env's RandomState(seed)
-        return collect(env, self.domain, self.policy, self.config.trajectories,
-                       explore=self.config.explore, rng=rng)
+        return collect(env, self.domain, self.policy if policy is None else policy,
+                       self.config.trajectories, explore=self.config.explore, rng=rng)
+
+    def update_transitions(self, update, params):
+        """The transitions that update `update` (0-based) collected, its policy having had
+        `params`: the same numbers ``step`` logged (its seeds depend on the update only)."""
+        collect_seed = _seeds(self.config.seed, update, 4)[0]
+        return self.collect(collect_seed, self.policy.with_params(params))
 
     def evaluate(self, policy, seed, episodes=1):
         """True return(s) of `policy` from the fixed start, and the transitions seen."""

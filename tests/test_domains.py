@@ -13,6 +13,7 @@ from hetpg import checks, domains, runs, runtime
 from hetpg.data import collect, episode
 from hetpg.pg import Config, setting_default
 from hetpg.commands import train
+from helpers import forget_settings
 
 
 @pytest.mark.parametrize("name", domains.NAMES)
@@ -89,14 +90,9 @@ def test_resolved_config_takes_each_domains_defaults():
 def test_changing_a_default_does_not_change_how_an_old_run_resumes(tmp_path, monkeypatch):
     run = runs.Run.create(tmp_path / "old", Config(domain="usv", trajectories=2, updates=1,
                                                    n_samples=10, max_iter=2))
-    config = json.loads((tmp_path / "old" / runs.CONFIG).read_text())
+    run.close()
     # A run written before schedule_decay existed ran with the then-fixed decay of 50 ...
-    del config["schedule_decay"]
-    (tmp_path / "old" / runs.CONFIG).write_text(json.dumps(config))
-    import pickle
-    state = pickle.loads((tmp_path / "old" / runs.CHECKPOINT).read_bytes())
-    del state["config"]["schedule_decay"]
-    (tmp_path / "old" / runs.CHECKPOINT).write_bytes(pickle.dumps(state))
+    forget_settings(tmp_path / "old", ("schedule_decay",))
     # ... and keeps it, whatever today's default is.
     usv = domains.get("usv")
     changed = dataclasses.replace(usv, defaults=dataclasses.replace(usv.defaults,
@@ -104,7 +100,6 @@ def test_changing_a_default_does_not_change_how_an_old_run_resumes(tmp_path, mon
     monkeypatch.setitem(domains.DOMAINS, "usv", changed)
     assert Config(domain="usv").resolved().schedule_decay == 7.0
     assert runs.Run.resume(tmp_path / "old").trainer.config.schedule_decay == 50.0
-    del run
 
 
 def test_help_shows_the_defaults_that_are_used():

@@ -11,6 +11,7 @@ import pytest
 from hetpg import runs
 from hetpg.data import Transitions
 from hetpg.pg import Config, Trainer
+from helpers import forget_settings
 
 SCRIPT = pathlib.Path(__file__).resolve().parent.parent / "scripts" / "train.py"
 TINY = dict(domain="point", trajectories=3, updates=3, seed=4, n_samples=20, max_iter=3)
@@ -55,21 +56,12 @@ def test_resumed_run_equals_uninterrupted(tmp_path):
 
 
 def test_runs_written_before_new_settings_resume_with_their_old_behaviour(tmp_path):
-    import pickle
-
     run = runs.Run.create(tmp_path / "old", Config(**{**TINY, "domain": "usv", "updates": 2}))
     run.step()
-    # Rewrite config.json and the checkpoint as a run from before step_rule, line_search and
-    # explore existed; their behaviour then was capped, no line search, no exploration.
-    legacy = ("step_rule", "line_search", "explore")
-    config = json.loads((tmp_path / "old" / runs.CONFIG).read_text())
-    (tmp_path / "old" / runs.CONFIG).write_text(
-        json.dumps({k: v for k, v in config.items() if k not in legacy}))
-    with open(tmp_path / "old" / runs.CHECKPOINT, "rb") as f:
-        state = pickle.load(f)
-    state["config"] = {k: v for k, v in state["config"].items() if k not in legacy}
-    with open(tmp_path / "old" / runs.CHECKPOINT, "wb") as f:
-        pickle.dump(state, f)
+    run.close()
+    # A run from before step_rule, line_search and explore existed; their behaviour then was
+    # capped, no line search, no exploration.
+    forget_settings(tmp_path / "old", ("step_rule", "line_search", "explore"))
     resumed = runs.Run.resume(tmp_path / "old")
     cfg = resumed.trainer.config
     assert (cfg.step_rule, cfg.line_search, cfg.explore) == ("capped", 0, 0.0)  # not usv's defaults

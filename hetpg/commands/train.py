@@ -30,7 +30,12 @@ def parser():
                                 epilog="\n".join(__doc__.splitlines()[1:]),
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--out", type=pathlib.Path, required=True, help="run directory")
-    p.add_argument("--resume", action="store_true", help="continue the run in --out")
+    p.add_argument("--resume", action="store_true",
+                   help="continue the run in --out (or only repair its files when it is done); "
+                        "--updates may extend it")
+    p.add_argument("--trust-pickle", action="store_true",
+                   help="with --resume: read a checkpoint.pkl written before 2026-12-14 and "
+                        "convert it (a pickle can run code: only for runs you trust)")
     # One option per Config field, its type, choices and help from the field itself. Every
     # option defaults to None so that we know which ones were given (for --resume).
     for field in dataclasses.fields(Config):
@@ -47,15 +52,29 @@ def main(argv=None):
     args = p.parse_args(argv)
     given = {f.name: getattr(args, f.name) for f in dataclasses.fields(Config)
              if getattr(args, f.name) is not None}
+    if args.trust_pickle and not args.resume:
+        p.error("--trust-pickle only applies with --resume")
     try:
         if args.resume:
-            run = Run.resume(args.out, given)
+            run = Run.resume(args.out, given, trust_pickle=args.trust_pickle)
         else:
             run = Run.create(args.out, Config(**given))
     except checks.SettingError as error:
         p.error(f"argument {option(error.name)}: expected {error.expected}, got {error.value!r}")
     except (RunDirectoryError, ValueError) as error:
         p.error(str(error))
+    except OSError as error:
+        p.exit(1, f"{p.prog}: error: --out {args.out}: {error.strerror or error} "
+                  f"({error.filename or args.out})\n")
+    with run:
+        try:
+            return _train(run)
+        except OSError as error:  # a full disk, a directory made read-only mid-run
+            p.exit(1, f"{p.prog}: error: {error.filename or run.path}: {error.strerror or error}; "
+                      "every completed update is kept: fix the cause and pass --resume\n")
+
+
+def _train(run):
     cfg = run.trainer.config
     bar = tqdm(total=cfg.updates, initial=run.trainer.update, unit="update",
                desc=f"{cfg.domain}/{cfg.model} N={cfg.trajectories}")

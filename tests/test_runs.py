@@ -1,0 +1,301 @@
+"""Run directories others can trust: no pickles, one writer, atomic creation and extension,
+repair on resume, honest errors. Real processes are started, locked out and killed."""
+
+import json
+import os
+import pathlib
+import pickle
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+
+import numpy as np
+import pytest
+
+from hetpg import runs
+from hetpg.pg import Config
+
+TINY = dict(domain="point", trajectories=2, updates=2, seed=3, n_samples=10, max_iter=2)
+ARGS = ["--domain", "point", "--trajectories", "2", "--updates", "2", "--seed", "3",
+        "--n-samples", "10", "--max-iter", "2"]
+
+
+def train(*args, kill=None, timeout=300):
+    """hetpg-train in a new process. kill=(function, call): SIGKILL the process itself at the
+    call-th call (1-based) of hetpg.runs.<function>, before it runs."""
+    prelude = ""
+    if kill is not None:
+        name, call = kill
+        owner, _, attribute = name.rpartition(".")
+        target = f"runs.{owner}" if owner else "runs"
+        prelude = textwrap.dedent(f"""
+            import os, signal
+            from hetpg import runs
+            real = getattr({target}, {attribute!r})
+            calls = [0]
+            def killer(*a, **k):
+                calls[0] += 1
+                if calls[0] == {call}:
+                    os.kill(os.getpid(), signal.SIGKILL)
+                return real(*a, **k)
+            setattr({target}, {attribute!r}, killer)
+            """)
+    code = prelude + "import sys\nfrom hetpg.commands.train import main\nsys.exit(main(sys.argv[1:]))"
+    return subprocess.run([sys.executable, "-c", code, *map(str, args)], capture_output=True,
+                          text=True, timeout=timeout)
+
+
+def numbers(path):
+    """Everything a rerun must repeat: metrics without wall-clock columns, policy history."""
+    metrics = runs.read_metrics(path)
+    return ({k: v for k, v in metrics.items() if not k.endswith("_time")},
+            runs.read_policy_history(path))
+
+
+def assert_same(a, b):
+    (ma, ha), (mb, hb) = numbers(a), numbers(b)
+    assert ma.keys() == mb.keys()
+    for key in ma:
+        np.testing.assert_array_equal(ma[key], mb[key], err_msg=key)
+    np.testing.assert_array_equal(ha, hb)
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory):
+    """An uninterrupted 2-update run."""
+    path = tmp_path_factory.mktemp("reference") / "run"
+    result = train("--out", path, *ARGS)
+    assert result.returncode == 0, result.stderr
+    return path
+
+
+# 1. No pickles ---------------------------------------------------------------------------------
+
+class _Planted:
+    def __reduce__(self):
+        return (os.system, (f"touch {MARKER}",))
+
+
+MARKER = None
+
+
+def test_a_planted_pickle_never_runs(tmp_path, reference):
+    global MARKER
+    marker = tmp_path / "pwned"
+    MARKER = marker
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / runs.CONFIG).write_text((reference / runs.CONFIG).read_text())
+    (run / runs.LEGACY_CHECKPOINT).write_bytes(pickle.dumps(_Planted()))
+    result = train("--out", run, "--resume")
+    assert result.returncode == 2 and "is a pickle" in result.stderr and "--trust-pickle" in result.stderr
+    # ... nor an object array inside an .npz checkpoint
+    np.savez(run / runs.CHECKPOINT, meta=np.array([_Planted()], dtype=object))
+    result = train("--out", run, "--resume")
+    assert result.returncode == 2 and "checkpoint.npz: not a run checkpoint" in result.stderr
+    assert "Traceback" not in result.stderr
+    assert not marker.exists()
+
+
+def test_checkpoint_holds_no_object_arrays(reference):
+    with np.load(reference / runs.CHECKPOINT, allow_pickle=False) as data:
+        assert all(data[key].dtype != object for key in data.files)
+        meta = json.loads(str(data["meta"]))
+    assert meta["format"] == runs.CHECKPOINT_FORMAT and meta["update"] == 2
+
+
+def test_a_trusted_old_pickle_checkpoint_resumes_and_is_converted(tmp_path, reference):
+    old = tmp_path / "old"
+    runs.Run.create(old, Config(**{**TINY, "updates": 1})).close()
+    state = runs._read_checkpoint(old)
+    legacy = dict(version=1, config=state["config"], update=state["update"],
+                  params=state["params"], model=state["model"], data=state["data"],
+                  rows=state["rows"], history=state["history"])
+    (old / runs.CHECKPOINT).unlink()
+    (old / runs.LEGACY_CHECKPOINT).write_bytes(pickle.dumps(legacy))
+    result = train("--out", old, "--resume", "--updates", "2", "--trust-pickle")
+    assert result.returncode == 0, result.stderr
+    assert (old / runs.CHECKPOINT).is_file() and not (old / runs.LEGACY_CHECKPOINT).exists()
+    assert_same(old, reference)
+
+
+# 2. One writer ---------------------------------------------------------------------------------
+
+def test_a_second_writer_is_refused_at_once_with_the_holders_pid(tmp_path):
+    out = tmp_path / "run"
+    code = "import sys\nfrom hetpg.commands.train import main\nsys.exit(main(sys.argv[1:]))"
+    first = subprocess.Popen([sys.executable, "-c", code, "--out", str(out), *ARGS[:-4],
+                              "--updates", "3", "--n-samples", "10", "--max-iter", "2"],
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.time() + 120
+        while not (tmp_path / ".run.lock").exists() and not (out / runs.LOCK).exists():
+            assert time.time() < deadline and first.poll() is None, first.stderr.read()
+            time.sleep(0.05)
+        started = time.time()
+        second = train("--out", out, *ARGS[:6], "--seed", "4")  # another seed, same --out
+        assert second.returncode == 2, second.stderr
+        assert f"pid {first.pid}" in second.stderr and time.time() - started < 60
+        assert first.wait(timeout=300) == 0
+    finally:
+        if first.poll() is None:
+            first.kill()
+    config = json.loads((out / runs.CONFIG).read_text())
+    assert config["seed"] == 3 and config["updates"] == 3
+    # the lock died with the writer: the run can be resumed (extended) now
+    assert train("--out", out, "--resume", "--updates", "4").returncode == 0
+
+
+def test_resume_while_another_process_resumes_is_refused(tmp_path, reference):
+    run = runs.Run.resume(reference)
+    try:
+        result = train("--out", reference, "--resume")
+        assert result.returncode == 2 and f"pid {os.getpid()}" in result.stderr
+    finally:
+        run.close()
+
+
+# 3. Extending and shrinking -------------------------------------------------------------------
+
+def test_killed_extension_resumes(tmp_path, reference):
+    out = tmp_path / "run"
+    assert train("--out", out, *ARGS[:-6], "--updates", "1", "--seed", "3", "--n-samples", "10",
+                 "--max-iter", "2").returncode == 0
+    # killed after config.json says 2 updates, before the first checkpoint of the extension
+    killed = train("--out", out, "--resume", "--updates", "2", kill=("_write_checkpoint", 1))
+    assert killed.returncode == -signal.SIGKILL
+    assert json.loads((out / runs.CONFIG).read_text())["updates"] == 2
+    result = train("--out", out, "--resume")
+    assert result.returncode == 0, result.stderr
+    assert_same(out, reference)
+
+
+def test_shrinking_is_refused(reference):
+    result = train("--out", reference, "--resume", "--updates", "1")
+    assert result.returncode == 2 and "would shrink it" in result.stderr
+    assert json.loads((reference / runs.CONFIG).read_text())["updates"] == 2
+
+
+# 4. Creation ----------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("moment", [("write_config", 1), ("Run._save", 1),
+                                    ("_write_checkpoint", 1)])
+def test_killed_creation_leaves_no_dead_end(tmp_path, reference, moment):
+    out = tmp_path / "run"
+    killed = train("--out", out, *ARGS, kill=moment)
+    assert killed.returncode == -signal.SIGKILL
+    assert not out.exists()  # nothing half-made under the run's name
+    result = train("--out", out, *ARGS)  # the same command starts it again
+    assert result.returncode == 0, result.stderr
+    assert_same(out, reference)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]  # the killed attempt is gone
+
+
+def test_a_bad_setting_writes_nothing(tmp_path):
+    result = train("--out", tmp_path / "run", *ARGS, "--seed", "-1")
+    assert result.returncode == 2 and "argument --seed" in result.stderr
+    assert list(tmp_path.iterdir()) == []
+
+
+# 5. Resume repairs derived files ----------------------------------------------------------------
+
+def test_killed_before_the_last_checkpoint_resumes_to_the_same_numbers(tmp_path, reference):
+    out = tmp_path / "run"
+    killed = train("--out", out, *ARGS, kill=("_write_checkpoint", 3))  # initial, 1, [2]
+    assert killed.returncode == -signal.SIGKILL
+    assert train("--out", out, "--resume").returncode == 0
+    assert_same(out, reference)
+
+
+def test_resume_rewrites_deleted_or_damaged_files(tmp_path, reference):
+    out = tmp_path / "run"
+    assert train("--out", out, *ARGS).returncode == 0
+    before = runs.read_transitions(out, 1)
+    (out / runs.METRICS).unlink()
+    (out / runs.POLICIES).unlink()
+    (out / runs.POLICY).write_bytes(b"not a policy")
+    (out / runs.TRANSITIONS / "update-0001.npz").unlink()
+    (out / runs.TRANSITIONS / "update-0002.npz").write_bytes(b"cut")
+    (out / ".checkpoint.npz.abc123.tmp").write_bytes(b"x" * 1000)  # a killed writer's leftover
+    result = train("--out", out, "--resume")
+    assert result.returncode == 0, result.stderr
+    assert_same(out, reference)
+    np.testing.assert_array_equal(runs.read_policy(out).params,
+                                  runs.read_policy(reference).params)
+    after = runs.read_transitions(out, 1)
+    for field in ("states", "actions", "next_states", "rewards"):
+        np.testing.assert_array_equal(getattr(after, field), getattr(before, field))
+    np.testing.assert_array_equal(runs.read_transitions(out, 2).states,
+                                  runs.read_transitions(reference, 2).states)
+    assert not list(out.glob(".*.tmp"))
+
+
+# 6. Truncated metrics -------------------------------------------------------------------------
+
+def test_truncated_metrics_are_named_not_plotted(tmp_path, reference):
+    text = (reference / runs.METRICS).read_text()
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / runs.CONFIG).write_text((reference / runs.CONFIG).read_text())
+    (run / runs.METRICS).write_text(text[:-2])  # the last value cut
+    with pytest.raises(runs.RunDirectoryError, match="metrics.csv: the last row is cut short"):
+        runs.read_metrics(run)
+    lines = text.splitlines(keepends=True)
+    (run / runs.METRICS).write_text(lines[0] + lines[1] + lines[3])  # a row lost mid-file
+    with pytest.raises(runs.RunDirectoryError, match=r"updates are \[0.0, 2.0\]"):
+        runs.read_metrics(run)
+    (run / runs.METRICS).write_text(lines[0] + lines[1] + lines[2][: len(lines[2]) // 2] + "\n")
+    with pytest.raises(runs.RunDirectoryError, match="row 2 has"):
+        runs.read_metrics(run)
+    plot = subprocess.run([sys.executable, "-m", "hetpg.commands.plot", "model-error",
+                           str(run), "--out", str(tmp_path / "f.png")],
+                          capture_output=True, text=True, timeout=120)
+    assert plot.returncode == 2 and "metrics.csv" in plot.stderr
+    assert not (tmp_path / "f.png").exists()
+
+
+# 7. One line naming the file, never a traceback ----------------------------------------------
+
+def _copy_run(source, target):
+    import shutil
+    shutil.copytree(source, target)
+    (target / runs.LOCK).unlink(missing_ok=True)
+    return target
+
+
+def test_damaged_files_give_one_line_naming_them(tmp_path, reference):
+    run = _copy_run(reference, tmp_path / "run")
+    (run / runs.CHECKPOINT).write_bytes(os.urandom(500))
+    result = train("--out", run, "--resume")
+    assert result.returncode == 2 and "checkpoint.npz: not a run checkpoint" in result.stderr
+    run = _copy_run(reference, tmp_path / "run2")
+    config = json.loads((run / runs.CONFIG).read_text())
+    (run / runs.CONFIG).write_text(json.dumps({**config, "beta": "abc"}))
+    result = train("--out", run, "--resume")
+    assert result.returncode == 2 and "config.json: beta: expected" in result.stderr
+    run = _copy_run(reference, tmp_path / "run3")
+    (run / runs.POLICIES).write_bytes((reference / runs.POLICIES).read_bytes()[:100])
+    with pytest.raises(runs.RunDirectoryError, match="policies.npz: not a policy history"):
+        runs.read_policy_history(run)
+    (run / runs.POLICY).write_bytes(os.urandom(300))
+    with pytest.raises(runs.RunDirectoryError, match="policy.npz: not a saved policy"):
+        runs.read_policy(run)
+    render = subprocess.run([sys.executable, "-m", "hetpg.commands.render", "--run", str(run),
+                             "--out", str(tmp_path / "v.gif")], capture_output=True, text=True,
+                            timeout=120)
+    assert render.returncode == 2 and "policy.npz: not a saved policy" in render.stderr
+    for result in (render,):
+        assert "Traceback" not in result.stderr
+
+
+def test_bad_out_paths_give_one_line(tmp_path):
+    file = tmp_path / "file"
+    file.write_text("x")
+    result = train("--out", file, *ARGS)
+    assert result.returncode == 2 and "exists and is not a directory" in result.stderr
+    result = train("--out", file / "run", *ARGS)  # a path through a file
+    assert result.returncode == 1 and result.stderr.startswith("hetpg-train: error: --out")
+    assert str(file) in result.stderr and len(result.stderr.strip().splitlines()) == 1
+    assert "Traceback" not in result.stderr
