@@ -5,6 +5,7 @@ import dataclasses
 import json
 import subprocess
 import sys
+import tempfile
 
 import numpy as np
 import pytest
@@ -14,6 +15,10 @@ from hetpg.data import collect, episode
 from hetpg.pg import Config, setting_default
 from hetpg.commands import train
 from helpers import forget_settings
+
+# Subprocesses run outside the checkout, so that they import the installed package (with its
+# built plugin library), not the source folders a cwd of the checkout would put first.
+OUTSIDE = tempfile.gettempdir()
 
 
 @pytest.mark.parametrize("name", domains.NAMES)
@@ -130,7 +135,8 @@ def test_command_line_errors_name_the_option(tmp_path):
     script = [sys.executable, "-m", "hetpg.commands.train", "--out", str(tmp_path / "r")]
     for args, option in ((["--seed", "-1"], "--seed"), (["--gamma", "2"], "--gamma"),
                          (["--accumulate", "maybe"], "--accumulate")):
-        result = subprocess.run(script + args, capture_output=True, text=True, timeout=120)
+        result = subprocess.run(script + args, capture_output=True, cwd=OUTSIDE, text=True,
+                                timeout=120)
         assert result.returncode == 2, result.stderr
         assert f"argument {option}: expected" in result.stderr and "Traceback" not in result.stderr
     assert not (tmp_path / "r").exists()
@@ -153,7 +159,8 @@ def test_importing_the_library_changes_no_process_settings():
     env = {k: v for k, v in __import__("os").environ.items()
            if k not in ("MUJOCO_GL", "MPLBACKEND", "OPENBLAS_NUM_THREADS")}
     env["MUJOCO_GL"] = "egl"  # mujoco needs a backend that works here; no other setting is given
-    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, cwd=OUTSIDE,
+                            text=True,
                             env=env, timeout=120)
     assert result.returncode == 0, result.stderr
     changed, _ = json.loads(result.stdout)

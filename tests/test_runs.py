@@ -8,6 +8,7 @@ import pickle
 import signal
 import subprocess
 import sys
+import tempfile
 import textwrap
 import time
 
@@ -16,6 +17,10 @@ import pytest
 
 from hetpg import runs
 from hetpg.pg import Config
+
+# Subprocesses run outside the checkout, so that they import the installed package (with its
+# built plugin library), not the source folders a cwd of the checkout would put first.
+OUTSIDE = tempfile.gettempdir()
 
 TINY = dict(domain="point", trajectories=2, updates=2, seed=3, n_samples=10, max_iter=2)
 ARGS = ["--domain", "point", "--trajectories", "2", "--updates", "2", "--seed", "3",
@@ -43,7 +48,8 @@ def train(*args, kill=None, timeout=300):
             setattr({target}, {attribute!r}, killer)
             """)
     code = prelude + "import sys\nfrom hetpg.commands.train import main\nsys.exit(main(sys.argv[1:]))"
-    return subprocess.run([sys.executable, "-c", code, *map(str, args)], capture_output=True,
+    return subprocess.run([sys.executable, "-c", code, *map(str, args)], cwd=OUTSIDE,
+                          capture_output=True,
                           text=True, timeout=timeout)
 
 
@@ -128,7 +134,8 @@ def test_a_second_writer_is_refused_at_once_with_the_holders_pid(tmp_path):
     code = "import sys\nfrom hetpg.commands.train import main\nsys.exit(main(sys.argv[1:]))"
     first = subprocess.Popen([sys.executable, "-c", code, "--out", str(out), *ARGS[:-4],
                               "--updates", "3", "--n-samples", "10", "--max-iter", "2"],
-                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                             cwd=OUTSIDE)
     try:
         deadline = time.time() + 120
         while not (tmp_path / ".run.lock").exists() and not (out / runs.LOCK).exists():
@@ -251,7 +258,7 @@ def test_truncated_metrics_are_named_not_plotted(tmp_path, reference):
         runs.read_metrics(run)
     plot = subprocess.run([sys.executable, "-m", "hetpg.commands.plot", "model-error",
                            str(run), "--out", str(tmp_path / "f.png")],
-                          capture_output=True, text=True, timeout=120)
+                          capture_output=True, cwd=OUTSIDE, text=True, timeout=120)
     assert plot.returncode == 2 and "metrics.csv" in plot.stderr
     assert not (tmp_path / "f.png").exists()
 
@@ -283,7 +290,8 @@ def test_damaged_files_give_one_line_naming_them(tmp_path, reference):
     with pytest.raises(runs.RunDirectoryError, match="policy.npz: not a saved policy"):
         runs.read_policy(run)
     render = subprocess.run([sys.executable, "-m", "hetpg.commands.render", "--run", str(run),
-                             "--out", str(tmp_path / "v.gif")], capture_output=True, text=True,
+                             "--out", str(tmp_path / "v.gif")], capture_output=True,
+                            cwd=OUTSIDE, text=True,
                             timeout=120)
     assert render.returncode == 2 and "policy.npz: not a saved policy" in render.stderr
     for result in (render,):

@@ -1,5 +1,6 @@
 """The suite, in the style of dm_control's suite_test.py: every registered task is checked."""
 
+import tempfile
 import unittest
 
 import dm_env
@@ -10,6 +11,10 @@ from dm_env import test_utils
 
 import envs
 from envs import common
+
+# Subprocesses run outside the checkout, so that they import the installed package (with its
+# built plugin library), not the source folders a cwd of the checkout would put first.
+OUTSIDE = tempfile.gettempdir()
 
 TASKS = list(envs.ALL_TASKS)
 MODULES = {"point": envs.point, "usv": envs.usv, "auv": envs.auv}
@@ -351,5 +356,5 @@ def test_import_sets_no_rendering_backend_and_stepping_needs_none():
     )
     environ = {k: v for k, v in os.environ.items() if k not in ("MUJOCO_GL", "DISPLAY")}
     result = subprocess.run([sys.executable, "-c", script], env=environ, capture_output=True,
-                            text=True, timeout=120)
+                            cwd=OUTSIDE, text=True, timeout=120)
     assert result.returncode == 0, result.stderr
