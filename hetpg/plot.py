@@ -1,5 +1,6 @@
 """Figures of the paper from run directories: learning curves (Fig. 2), trajectories over the noise
-field (Fig. 4) and one-step model error against training data (Fig. 3a).
+field (Fig. 4), one-step model error against training data (Fig. 3a from training runs) and the
+model test of Sec. 3.2 (Fig. 3a from ``hetpg.experiments``).
 
     from hetpg import plot
     fig = plot.learning_curves_figure(plot.load_runs(["runs/usv-het-n10-s0", ...]))
@@ -8,7 +9,8 @@ field (Fig. 4) and one-step model error against training data (Fig. 3a).
 Every ``*_figure`` function returns a matplotlib Figure (nothing is shown; the entry points
 choose the Agg backend, ``hetpg.runtime.configure``); the
 array-level functions (``learning_curves_from_arrays``, ``model_error_from_arrays``,
-``trajectories_figure``) take plain arrays or policies so that sweeps can call them directly.
+``model_test_from_arrays``, ``trajectories_figure``) take plain arrays or policies so that
+sweeps can call them directly.
 Run-directory problems raise ``hetpg.runs.RunDirectoryError`` naming the path.
 """
 
@@ -77,15 +79,20 @@ def save_figure(fig, out, pdf=False):
 # -- Fig. 2: learning curves ---------------------------------------------------------------------
 
 
-def learning_curves_from_arrays(panels, band="std", title=None):
+def learning_curves_from_arrays(panels, band="std", title=None, yscale="linear"):
     """Fig. 2 layout: one panel per (domain, N), one line per model, mean and a band over seeds.
 
     panels: {(domain, N): {model: returns (S, U + 1)}} — true return of S seeds after each of U
     updates (column 0: the initial policy). band: "std" (mean +- one standard deviation over
     seeds) or "ci" (mean +- the 95 % normal interval of the mean, 1.96 std / sqrt(S)).
+    yscale: "linear", or "log" (Fig. 3b): the cost -return on a log axis, mean and band
+    negated, the band cut where it would cross zero.
     """
     if band not in ("std", "ci"):
         raise ValueError(f"band: expected 'std' or 'ci', got {band!r}")
+    if yscale not in ("linear", "log"):
+        raise ValueError(f"yscale: expected 'linear' or 'log', got {yscale!r}")
+    sign = -1.0 if yscale == "log" else 1.0
     if not panels:
         raise ValueError("panels: expected at least one (domain, N) panel")
     keys = sorted(panels, key=lambda k: (k[0], k[1]))
@@ -102,16 +109,20 @@ def learning_curves_from_arrays(panels, band="std", title=None):
                 spread = 1.96 * spread / np.sqrt(seeds)
             updates = np.arange(returns.shape[1])
             colour = MODEL_COLOURS.get(model)
-            ax.plot(updates, mean, color=colour,
+            low, high = np.sort([sign * (mean - spread), sign * (mean + spread)], axis=0)
+            if yscale == "log":
+                low = np.where(low > 0, low, np.nan)
+            ax.plot(updates, sign * mean, color=colour,
                     label=f"{MODEL_LABELS.get(model, model)} ({seeds} seed{'s' * (seeds > 1)})")
-            ax.fill_between(updates, mean - spread, mean + spread, color=colour, alpha=0.25,
-                            linewidth=0)
+            ax.fill_between(updates, low, high, color=colour, alpha=0.25, linewidth=0)
+        ax.set_yscale(yscale)
         ax.set_title(f"{domain}, N = {n} trajectories")
         ax.set_xlabel("policy update")
         ax.xaxis.set_major_locator(matplotlib.ticker.MaxNLocator(integer=True))
         ax.grid(alpha=0.3)
-    axes[0][0].set_ylabel("true return")
-    axes[0][0].legend(loc="lower right", fontsize="small")
+    axes[0][0].set_ylabel("true return" if yscale == "linear" else "cost, −true return (log)")
+    axes[0][0].legend(loc="lower right" if yscale == "linear" else "upper right",
+                      fontsize="small")
     band_text = "mean ± 1 s.d. over seeds" if band == "std" else "mean ± 95 % CI over seeds"
     fig.suptitle(title or f"Learning curves ({band_text})")
     fig.tight_layout()
@@ -171,6 +182,61 @@ def model_error_from_arrays(n_trajectories, errors, state_names, title=None):
     ax.grid(alpha=0.3, which="both")
     ax.legend(fontsize="x-small", ncol=2)
     ax.set_title(title or "Model error per state variable")
+    fig.tight_layout()
+    return fig
+
+
+def model_test_from_arrays(errors, em_iterations=None, title=None,
+                           ylabel="rollout MSE vs true trajectory"):
+    """Fig. 3a from a model test (Sec. 3.2): error against the training trajectories N.
+
+    errors: {model: {label: (N (K,), mean (K,), se (K,))}} — the first label of each model is
+    the horizontal position (red), the others other state variables (shades of blue); solid
+    het, dashed gp, a band of one standard error. em_iterations: {model: (N (K,), mean EM
+    iterations (K,))} adds a second panel (the tolerance's iteration count, Sec. 3.2).
+    """
+    if not errors:
+        raise ValueError("errors: expected at least one model")
+    panels = 2 if em_iterations else 1
+    fig, axes = plt.subplots(1, panels, figsize=(6.0 + 3.2 * (panels - 1), 4.0), squeeze=False,
+                             gridspec_kw={"width_ratios": [2, 1][:panels]})
+    ax = axes[0][0]
+    styles = {"het": "-", "gp": "--"}
+    for model in sorted(errors):
+        labels = list(errors[model])
+        blues = plt.get_cmap("Blues")(np.linspace(0.45, 0.95, max(len(labels) - 1, 1)))
+        for k, label in enumerate(labels):
+            n, mean, se = (np.asarray(a, dtype=np.float64) for a in errors[model][label])
+            if not (n.shape == mean.shape == se.shape and n.ndim == 1):
+                raise ValueError(f"errors[{model!r}][{label!r}]: expected three (K,) arrays, "
+                                 f"got shapes {n.shape}, {mean.shape}, {se.shape}")
+            if not np.any(np.isfinite(mean) & (mean > 0)):
+                continue  # predicted exactly: nothing to show on a log axis
+            order = np.argsort(n)
+            colour = "tab:red" if k == 0 else blues[k - 1]
+            ax.plot(n[order], mean[order], styles.get(model, ":"), marker="o", markersize=3,
+                    color=colour, label=f"{label} ({MODEL_LABELS.get(model, model)})")
+            low = np.where(mean - se > 0, mean - se, np.nan)[order]
+            ax.fill_between(n[order], low, (mean + np.nan_to_num(se))[order], color=colour,
+                            alpha=0.15, linewidth=0)
+    ax.set_yscale("log")
+    ax.set_xlabel("training trajectories N")
+    ax.set_ylabel(ylabel)
+    ax.xaxis.set_major_locator(matplotlib.ticker.MaxNLocator(integer=True))
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize="x-small", ncol=1 + (len(errors) > 1))
+    if em_iterations:
+        em_ax = axes[0][1]
+        for model, (n, mean) in sorted(em_iterations.items()):
+            n, mean = np.asarray(n, dtype=np.float64), np.asarray(mean, dtype=np.float64)
+            order = np.argsort(n)
+            em_ax.plot(n[order], mean[order], styles.get(model, ":"), marker="o", markersize=3,
+                       color=MODEL_COLOURS.get(model), label=MODEL_LABELS.get(model, model))
+        em_ax.set_xlabel("training trajectories N")
+        em_ax.set_ylabel("EM iterations to the tolerance (mean)")
+        em_ax.xaxis.set_major_locator(matplotlib.ticker.MaxNLocator(integer=True))
+        em_ax.grid(alpha=0.3)
+    fig.suptitle(title or "Model error against training data", fontsize="medium")
     fig.tight_layout()
     return fig
 

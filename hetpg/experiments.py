@@ -1,0 +1,554 @@
+"""The paper's experiments (Sec. 3.2-3.6) as sweeps, and their tables and figures.
+
+    fig2   point / usv: het and gp, N = 5, 10, 20, 10 trials, U = 200 (learning curves)
+    fig3a  point / usv / auv: Sec. 3.2's model test, N = 1..20 random-policy trajectories of
+           T = 20, 10 trials (model error against N)
+    fig3b  auv, T = 100, N = 5, het and gp, 10 trials, U = 200 (learning curves, log scale)
+    fig4   point / usv: paths of one fig2 run's policies as they improve, over the noise field
+
+``build`` makes an experiment's points (``hetpg.sweeps``); ``summarise`` reads its finished
+results (``results/<experiment>/``, never the work directories, so a fresh clone can do it) and
+writes ``results/<experiment>.csv`` and ``results/<experiment>.png``. Quick experiments
+(``quick=True``: a few runs of a few updates with cheap model settings) are named
+``<experiment>-quick`` so that they never mix with the paper-scale ones.
+
+Goal region (the tables' "reached" and "converged"): the evaluation episode's closest true
+approach to the goal is within ``GOAL_RADIUS`` = 10 m (``closest_distance`` in metrics.csv; the
+USV cannot stop, so the closest approach, not the final distance, is what all domains share).
+A trial *converges* when its policy is in the goal region at every one of the last
+max(1, ceil(U / 10)) updates.
+
+Table columns (training experiments, one row per model and N, over the finished trials):
+``initial_return`` and ``final_return_mean`` / ``_se`` (true return after update 0 and U; SE is
+the standard deviation (ddof 1) over sqrt(trials), blank for one trial), ``final_closest_mean``
+[m], ``reached_share`` and ``updates_to_goal_mean`` / ``_se`` (over the trials that reached the
+region), ``converged_share``, ``model_mse_mean`` and ``mse_<variable>`` (one-step MSE against
+the true next state, mean over updates and trials), ``em_iterations_mean``,
+``run_seconds_mean`` (collection, fit and gradient time of a run, from its metrics),
+``sweep_wall_seconds`` (the wall time of the driver sessions that ran the experiment's runs:
+shared with the experiments run alongside) and ``machine`` (where the runs ran).
+Fig. 3a: ``horizontal_mse_mean`` / ``_se`` / ``_median`` (the rollout MSE of x and y
+averaged; the median because one trial whose random actions drove the robot far from the
+beacon, where the USBL noise explodes, can outweigh all the others),
+``rollout_mse_<variable>_mean`` / ``_se`` (against the true test trajectory),
+``one_step_mse_<variable>_mean``, ``em_iterations_mean`` / ``_max``, ``em_under_10_share``
+(the paper: "most of the time ... less than 10 iterations"), ``em_converged_share`` (the
+tolerance met within max_iter), ``fit_seconds_mean``.
+"""
+
+import csv
+import dataclasses
+import io
+import json
+import math
+import pathlib
+import time
+import warnings
+
+import numpy as np
+
+from hetpg import checks, domains, plot, runs, sweeps
+from hetpg.data import collect, next_state_from_target, write_atomic
+from hetpg.gp import GP, ConvergenceWarning, HeteroscedasticGP
+from hetpg.pg import MODELS
+
+FIGURES = ("fig2", "fig3a", "fig3b", "fig4")
+FIGURE_DOMAINS = {"fig2": ("point", "usv"), "fig3a": ("point", "usv", "auv"),
+                  "fig3b": ("auv",), "fig4": ("point", "usv")}
+GOAL_RADIUS = 10.0  # [m]
+FIG4_TRAJECTORIES = 10  # N of the fig2 run whose policies Fig. 4 shows (the paper does not say)
+
+
+@dataclasses.dataclass(frozen=True)
+class Scale:
+    """How big an experiment is: N values, trials, U (training experiments) and fixed
+    settings."""
+
+    trajectories: tuple
+    trials: int
+    updates: int = None
+    fixed: dict = dataclasses.field(default_factory=dict)
+
+
+PAPER = {
+    "fig2": Scale((5, 10, 20), 10, 200),
+    # Sec. 3.2: HeteroscedasticGP(tol=1e-4) with its default max_iter and M.
+    "fig3a": Scale(tuple(range(1, 21)), 10, None,
+                   dict(horizon=20, tol=1e-4, max_iter=1000, n_samples=100)),
+    # The paper does not state U for the AUV (Fig. 3b): 200 as for Fig. 2, an option.
+    "fig3b": Scale((5,), 10, 200, dict(horizon=100)),
+}
+QUICK = {
+    "fig2": Scale((2,), 2, 3, dict(n_samples=10, max_iter=2)),
+    "fig3a": Scale((1, 2, 4), 2, None, dict(horizon=20, tol=1e-4, max_iter=3, n_samples=10)),
+    "fig3b": Scale((1,), 2, 2, dict(horizon=100, n_samples=10, max_iter=2)),
+}
+
+
+@dataclasses.dataclass
+class Experiment:
+    """figure, domain; name: results/<name>.csv and .png; points: its sweep (Fig. 4: the one
+    fig2 point it shows, which lives in that fig2 experiment); updates: U of its training runs."""
+
+    figure: str
+    domain: str
+    name: str
+    points: list
+    updates: int = None
+
+
+def experiment_name(figure, domain, quick=False):
+    return f"{figure}-{domain}" + ("-quick" if quick else "")
+
+
+def build(figure, domain=None, quick=False, trials=None, updates=None, trajectories=None):
+    """The experiments of `figure` (one per domain; `domain` picks one), at the paper's scale or
+    `quick`, with trials, U or the N values overridden when given."""
+    checks.choice("figure", figure, FIGURES)
+    names = FIGURE_DOMAINS[figure]
+    if domain is not None:
+        checks.choice("domain", domain, names)
+        names = (domain,)
+    if trials is not None:
+        checks.positive_int("trials", trials)
+    if updates is not None:
+        checks.positive_int("updates", updates)
+    if trajectories is not None:
+        trajectories = tuple(checks.positive_int("trajectories", n) for n in trajectories)
+        if not trajectories:
+            raise checks.SettingError("trajectories", "at least one N", trajectories)
+    return [_experiment(figure, d, quick, trials, updates, trajectories) for d in names]
+
+
+def _experiment(figure, domain, quick, trials, updates, trajectories):
+    name = experiment_name(figure, domain, quick)
+    if figure == "fig4":
+        scale = (QUICK if quick else PAPER)["fig2"]
+        if trajectories is not None and len(trajectories) != 1:
+            raise checks.SettingError("trajectories", "one N for fig4 (it shows one run)",
+                                      list(trajectories))
+        n = trajectories[0] if trajectories else (
+            FIG4_TRAJECTORIES if FIG4_TRAJECTORIES in scale.trajectories
+            else scale.trajectories[-1])
+        u = updates or scale.updates
+        (point,) = sweeps.grid(experiment_name("fig2", domain, quick), [domain], ["het"], [n],
+                               1, updates=u, **scale.fixed)
+        return Experiment(figure, domain, name, [point], u)
+    scale = (QUICK if quick else PAPER)[figure]
+    ns = trajectories or scale.trajectories
+    count = trials or scale.trials
+    if figure == "fig3a":
+        points = sweeps.grid(name, [domain], MODELS, ns, count, task=ModelErrorTask,
+                             **scale.fixed)
+        return Experiment(figure, domain, name, points)
+    u = updates or scale.updates
+    points = sweeps.grid(name, [domain], MODELS, ns, count, updates=u, **scale.fixed)
+    return Experiment(figure, domain, name, points, u)
+
+
+def points_of(experiments):
+    """The points of `experiments`, each once (fig4 shares its point with fig2)."""
+    unique = {}
+    for experiment in experiments:
+        for point in experiment.points:
+            unique.setdefault(point.key, point)
+    return list(unique.values())
+
+
+# -- Fig. 3a: the model test of Sec. 3.2 ----------------------------------------------------------
+
+
+class UniformActions:
+    """The random policy of Sec. 3.2: actions uniform within the bounds (low, high: (m,))."""
+
+    def __init__(self, low, high, rng):
+        self.low = np.asarray(low, dtype=np.float64)
+        self.high = np.asarray(high, dtype=np.float64)
+        self.rng = rng
+
+    def __call__(self, state):
+        return self.rng.uniform(self.low, self.high)
+
+
+def _seed(seed, stream):
+    return int(np.random.SeedSequence([seed, stream]).generate_state(1)[0])
+
+
+def random_policy_data(domain, trajectories, seed, horizon, stream):
+    """`trajectories` episodes of uniform random actions from uniform starts (as Alg. 2
+    collects: ``make_env("uniform", ...)``); streams 0 (training) and 1 (test) are independent,
+    and the first k training trajectories are the same for every N >= k."""
+    env = domain.make_env("uniform", _seed(seed, 2 * stream), horizon)
+    spec = env.action_spec()
+    actions = UniformActions(spec.minimum, spec.maximum,
+                             np.random.default_rng(_seed(seed, 2 * stream + 1)))
+    return collect(env, domain, actions, trajectories)
+
+
+def trajectory_errors(model, log, target="delta"):
+    """Errors of `model` on one test trajectory `log` (hetpg.data.Transitions, one episode).
+
+    The model is rolled forward by its predictive mean from the test trajectory's true start,
+    with the trajectory's actions. Returns (n,) arrays per state variable:
+    rollout: MSE over the T steps against the TRUE states; rollout_observed: against the
+    observed (USBL) states; one_step: MSE of the one-step prediction from each observed state
+    against the true next state (what metrics.csv records).
+    """
+    state = log.true_states[0]
+    predicted = np.empty_like(log.true_next)
+    for t, action in enumerate(log.actions):
+        mean, _ = model.predict(np.concatenate([state, action])[None])
+        state = next_state_from_target(state, np.asarray(mean).reshape(-1), target)
+        predicted[t] = state
+    mean, _ = model.predict(log.inputs())
+    one_step = next_state_from_target(log.states, np.asarray(mean).reshape(log.states.shape),
+                                      target)
+    return dict(rollout=np.mean((predicted - log.true_next) ** 2, axis=0),
+                rollout_observed=np.mean((predicted - log.next_states) ** 2, axis=0),
+                one_step=np.mean((one_step - log.true_next) ** 2, axis=0))
+
+
+def model_test(domain, model, trajectories, seed, horizon=20, tol=1e-4, max_iter=1000,
+               n_samples=100):
+    """Sec. 3.2 for one (domain, model, N, trial): fit on N random-policy trajectories of
+    `horizon` steps, test on a fresh one (``trajectory_errors``). A JSON-ready dict."""
+    spec = domains.get(domain)
+    train = random_policy_data(spec, trajectories, seed, horizon, stream=0)
+    test = random_policy_data(spec, 1, seed, horizon, stream=1)
+    fitted = (HeteroscedasticGP(tol=tol, max_iter=max_iter, n_samples=n_samples,
+                                seed=_seed(seed, 4))
+              if model == "het" else GP(seed=_seed(seed, 4)))
+    start = time.perf_counter()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ConvergenceWarning)  # recorded below
+        fitted.fit(train.inputs(), train.targets("delta"))
+    fit_seconds = time.perf_counter() - start
+    errors = trajectory_errors(fitted, test)
+    names = spec.state_names
+    het = model == "het"
+    return dict(
+        format=ModelErrorTask.FORMAT, version=ModelErrorTask.VERSION,
+        state_names=list(names), n_train=len(train), fit_seconds=round(fit_seconds, 4),
+        em_iterations=int(fitted.n_iter_) if het else None,
+        em_iterations_per_output=fitted.n_iter_per_output_.tolist() if het else None,
+        em_converged=bool(fitted.converged_) if het else None,
+        **{key: {n: _finite(v) for n, v in zip(names, values)}
+           for key, values in errors.items()})
+
+
+def _finite(value):
+    value = float(value)
+    return value if math.isfinite(value) else None  # JSON has no inf
+
+
+_MODEL_TEST_CHECKS = dict(domain=lambda n, v: checks.choice(n, v, domains.NAMES),
+                          model=lambda n, v: checks.choice(n, v, MODELS),
+                          trajectories=checks.positive_int, seed=checks.non_negative_int,
+                          horizon=checks.positive_int, tol=checks.positive_float,
+                          max_iter=checks.positive_int, n_samples=checks.positive_int)
+
+
+class ModelErrorTask:
+    """A sweeps task: one Sec. 3.2 model test, its result in model-error.json (no work files:
+    a point is quick and is redone whole when interrupted)."""
+
+    FILE = "model-error.json"
+    FORMAT = "hetpg.model-error"
+    VERSION = 1
+
+    @staticmethod
+    def check(settings):
+        unknown = sorted(set(settings) - set(_MODEL_TEST_CHECKS))
+        if unknown:
+            raise checks.SettingError(unknown[0], f"one of {sorted(_MODEL_TEST_CHECKS)}",
+                                      settings[unknown[0]])
+        for name, check in _MODEL_TEST_CHECKS.items():
+            if name in settings:
+                check(name, settings[name])
+
+    @staticmethod
+    def cost(settings):
+        n = settings["trajectories"] * settings.get("horizon", 20)
+        return n**2 * (10.0 if settings["model"] == "het" else 1.0)
+
+    @classmethod
+    def run(cls, point, folder, on_update=None):
+        result = dict(model_test(**point.settings), settings=point.settings)
+        return {cls.FILE: (json.dumps(result, indent=2, sort_keys=True) + "\n").encode()}
+
+    @classmethod
+    def read(cls, folder):
+        """The result dict of results folder `folder` (SweepError when damaged)."""
+        path = folder / cls.FILE
+        try:
+            result = json.loads(path.read_text())
+            if result.get("format") != cls.FORMAT or result.get("version") != cls.VERSION:
+                raise ValueError(f"format {result.get('format')!r} version "
+                                 f"{result.get('version')!r}")
+            return result
+        except (ValueError, OSError, AttributeError) as error:
+            raise sweeps.SweepError(f"{path}: not a model-test result ({error})") from error
+
+    @classmethod
+    def finished(cls, point, folder):
+        if not (folder / cls.FILE).is_file():
+            return False
+        try:
+            result = cls.read(folder)
+        except sweeps.SweepError:
+            return False  # damaged: redone
+        if result.get("settings") != point.settings:
+            raise sweeps.SweepError(
+                f"{folder / cls.FILE}: settings {result.get('settings')} differ from the "
+                f"sweep's {point.settings}: remove it or choose another results directory")
+        return True
+
+    @classmethod
+    def summary(cls, folder):
+        result = cls.read(folder)
+        names = _horizontal(domains.get(result["settings"]["domain"]))
+        mse = np.mean([result["rollout"][n] or np.inf for n in names])
+        em = result["em_iterations"]
+        return (f"horizontal-position rollout MSE {mse:.3g}"
+                + ("" if em is None else f", {em} EM iterations"))
+
+
+def _horizontal(domain):
+    """Names of the horizontal position variables (x, y): the USBL-corrupted ones."""
+    return [domain.state_names[i] for i in domain.position_index[:2]]
+
+
+# -- tables --------------------------------------------------------------------------------------
+
+
+def mean_and_se(values):
+    """(mean, standard error of the mean: sd with ddof 1 over sqrt(n)) of the finite values;
+    NaN where undefined (no values; one value has no SE)."""
+    values = np.asarray(values, dtype=np.float64)
+    values = values[np.isfinite(values)]
+    if values.size == 0:
+        return math.nan, math.nan
+    se = values.std(ddof=1) / math.sqrt(values.size) if values.size > 1 else math.nan
+    return float(values.mean()), float(se)
+
+
+def write_table(path, rows):
+    """Writes `rows` (dicts, columns in first-seen order) as CSV atomically; NaN is blank."""
+    columns = list(dict.fromkeys(key for row in rows for key in row))
+    buffer = io.StringIO()
+    writer = csv.DictWriter(buffer, fieldnames=columns, lineterminator="\n")
+    writer.writeheader()
+    for row in rows:
+        writer.writerow({k: _cell(v) for k, v in row.items()})
+    write_atomic(path, lambda f: f.write(buffer.getvalue().encode()))
+    return path
+
+
+def _cell(value):
+    if isinstance(value, float):
+        return "" if math.isnan(value) else f"{value:.8g}"
+    return value
+
+
+def _provenance(results, points):
+    """(wall seconds of the sessions that ran these points' experiment, the machines their runs
+    ran on)."""
+    experiments = {p.experiment for p in points}
+    wall = sum(s.get("wall_seconds", 0.0) for e in sorted(experiments)
+               for s in sweeps.read_sessions(results, e) if s.get("finished", 0) > 0)
+    machines = sorted({sweeps.read_run_info(sweeps.results_folder(results, p)).get("machine")
+                       for p in points} - {None})
+    return wall, "; ".join(machines)
+
+
+def _finished(points, results):
+    return [p for p in points if p.task.finished(p, sweeps.results_folder(results, p))]
+
+
+def first_in_region(closest, radius=GOAL_RADIUS):
+    """The first update (0 = the initial policy) whose evaluation came within `radius` of the
+    goal, or None."""
+    hits = np.flatnonzero(np.asarray(closest) <= radius)
+    return int(hits[0]) if hits.size else None
+
+
+def converged(closest, updates, radius=GOAL_RADIUS):
+    """In the goal region at each of the last max(1, ceil(U / 10)) updates."""
+    last = max(1, math.ceil(updates / 10))
+    return bool(np.all(np.asarray(closest)[-last:] <= radius))
+
+
+def train_table(experiment, results):
+    """Rows per (model, N) of a training experiment's finished runs (at its U updates)."""
+    done = _finished(experiment.points, results)
+    wall, machine = _provenance(results, experiment.points)
+    names = domains.get(experiment.domain).state_names
+    groups = {}
+    for point in done:
+        key = (point.settings["model"], point.settings["trajectories"])
+        groups.setdefault(key, []).append(point)
+    rows = []
+    for (model, n), points in sorted(groups.items(), key=lambda item: (
+            MODELS.index(item[0][0]), item[0][1])):
+        u = experiment.updates
+        metrics = [runs.read_metrics(sweeps.results_folder(results, p)) for p in points]
+        metrics = [{k: v[:u + 1] for k, v in m.items()} for m in metrics]
+        final = [m["true_return"][u] for m in metrics]
+        first = [first_in_region(m["closest_distance"]) for m in metrics]
+        reached = [f for f in first if f is not None]
+        final_mean, final_se = mean_and_se(final)
+        to_goal_mean, to_goal_se = mean_and_se(reached)
+        row = dict(domain=experiment.domain, model=model, N=n, trials=len(points), updates=u,
+                   initial_return=mean_and_se([m["true_return"][0] for m in metrics])[0],
+                   final_return_mean=final_mean, final_return_se=final_se,
+                   final_closest_mean=mean_and_se([m["closest_distance"][u]
+                                                   for m in metrics])[0],
+                   goal_radius=GOAL_RADIUS, reached_share=len(reached) / len(points),
+                   updates_to_goal_mean=to_goal_mean, updates_to_goal_se=to_goal_se,
+                   converged_share=np.mean([converged(m["closest_distance"], u)
+                                            for m in metrics]),
+                   model_mse_mean=_mean_over_updates(metrics, "model_mse"))
+        row.update({f"mse_{v}": _mean_over_updates(metrics, f"mse_{v}") for v in names})
+        row.update(em_iterations_mean=_mean_over_updates(metrics, "em_iterations"),
+                   run_seconds_mean=mean_and_se([
+                       sum(np.nansum(m.get(c, [])) for c in
+                           ("collect_time", "fit_time", "gradient_time")) for m in metrics])[0],
+                   sweep_wall_seconds=wall, machine=machine)
+        rows.append(row)
+    return rows
+
+
+def _mean_over_updates(metrics, column):
+    """Mean over trials of each trial's mean over updates 1..U of `column` (NaN if absent)."""
+    per_trial = [np.nanmean(m[column][1:]) if column in m and np.any(np.isfinite(m[column][1:]))
+                 else math.nan for m in metrics]
+    return mean_and_se(per_trial)[0]
+
+
+def model_error_table(experiment, results):
+    """Rows per (model, N) of a fig3a experiment's finished model tests."""
+    done = _finished(experiment.points, results)
+    wall, machine = _provenance(results, experiment.points)
+    domain = domains.get(experiment.domain)
+    horizontal = _horizontal(domain)
+    groups = {}
+    for point in done:
+        key = (point.settings["model"], point.settings["trajectories"])
+        groups.setdefault(key, []).append(
+            ModelErrorTask.read(sweeps.results_folder(results, point)))
+    rows = []
+    for (model, n), results_ in sorted(groups.items(), key=lambda item: (
+            MODELS.index(item[0][0]), item[0][1])):
+        row = dict(domain=experiment.domain, model=model, N=n, trials=len(results_),
+                   horizon=results_[0]["settings"].get("horizon"))
+        per_trial = [_nan(np.mean([_nan(r["rollout"][v]) for v in horizontal]))
+                     for r in results_]
+        mean, se = mean_and_se(per_trial)
+        row.update(horizontal_mse_mean=mean, horizontal_mse_se=se,
+                   horizontal_mse_median=float(np.median(per_trial)))
+        for v in domain.state_names:
+            mean, se = mean_and_se([_nan(r["rollout"][v]) for r in results_])
+            row.update({f"rollout_mse_{v}_mean": mean, f"rollout_mse_{v}_se": se})
+        for v in domain.state_names:
+            row[f"one_step_mse_{v}_mean"] = mean_and_se([_nan(r["one_step"][v])
+                                                         for r in results_])[0]
+        em = np.array([_nan(r["em_iterations"]) for r in results_])
+        converged_ = [r["em_converged"] for r in results_ if r["em_converged"] is not None]
+        row.update(em_iterations_mean=mean_and_se(em)[0],
+                   em_iterations_max=float(np.nanmax(em)) if np.any(np.isfinite(em)) else math.nan,
+                   em_under_10_share=(float(np.mean(em[np.isfinite(em)] < 10))
+                                      if np.any(np.isfinite(em)) else math.nan),
+                   em_converged_share=float(np.mean(converged_)) if converged_ else math.nan,
+                   fit_seconds_mean=mean_and_se([r["fit_seconds"] for r in results_])[0],
+                   sweep_wall_seconds=wall, machine=machine)
+        rows.append(row)
+    return rows
+
+
+def _nan(value):
+    return math.nan if value is None else float(value)
+
+
+# -- figures and files ---------------------------------------------------------------------------
+
+
+def summarise(experiment, results="results"):
+    """Writes results/<experiment>.csv and .png from the finished results; the paths written
+    ([] when nothing is finished yet)."""
+    results = pathlib.Path(results)
+    if experiment.figure == "fig4":
+        return _summarise_fig4(experiment, results)
+    table = (model_error_table if experiment.figure == "fig3a" else train_table)(
+        experiment, results)
+    if not table:
+        return []
+    written = [write_table(results / f"{experiment.name}.csv", table)]
+    figure = (_model_error_figure if experiment.figure == "fig3a" else _learning_curves)(
+        experiment, results)
+    written += plot.save_figure(figure, results / f"{experiment.name}.png")
+    return written
+
+
+def _learning_curves(experiment, results):
+    panels = {}
+    for point in _finished(experiment.points, results):
+        metrics = runs.read_metrics(sweeps.results_folder(results, point))
+        key = (experiment.domain, point.settings["trajectories"])
+        panels.setdefault(key, {}).setdefault(point.settings["model"], []).append(
+            metrics["true_return"][:experiment.updates + 1])
+    panels = {k: {m: np.stack(c) for m, c in v.items()} for k, v in panels.items()}
+    log = experiment.figure == "fig3b"
+    title = (f"{experiment.name}: true return, mean ± 1 s.d. over trials"
+             + (" (log scale of the cost, −return)" if log else ""))
+    return plot.learning_curves_from_arrays(panels, band="std", title=title,
+                                            yscale="log" if log else "linear")
+
+
+def _model_error_figure(experiment, results):
+    domain = domains.get(experiment.domain)
+    horizontal = _horizontal(domain)
+    table = model_error_table(experiment, results)
+    errors, em = {}, {}
+    for model in MODELS:
+        rows = [r for r in table if r["model"] == model]
+        if not rows:
+            continue
+        ns = np.array([r["N"] for r in rows], dtype=np.float64)
+        lines = {f"horizontal position ({', '.join(horizontal)})": (
+            ns, np.array([r["horizontal_mse_mean"] for r in rows]),
+            np.array([r["horizontal_mse_se"] for r in rows]))}
+        for v in domain.state_names:
+            if v not in horizontal:
+                lines[v] = (ns, np.array([r[f"rollout_mse_{v}_mean"] for r in rows]),
+                            np.array([r[f"rollout_mse_{v}_se"] for r in rows]))
+        errors[model] = lines
+        if model == "het":
+            em[model] = (ns, np.array([r["em_iterations_mean"] for r in rows]))
+    trials = max(r["trials"] for r in table)
+    return plot.model_test_from_arrays(
+        errors, em_iterations=em or None,
+        title=f"{experiment.name}: rollout MSE against the true test trajectory "
+              f"(T = {table[0]['horizon']}, mean ± s.e. over up to {trials} trials)")
+
+
+def _summarise_fig4(experiment, results):
+    (point,) = experiment.points
+    folder = sweeps.results_folder(results, point)
+    if not point.task.finished(point, folder):
+        return []
+    policies = plot.run_policies(folder)
+    figure = plot.trajectories_figure(
+        experiment.domain, policies,
+        title=f"{experiment.name}: {point.key}, true paths as the policy improves")
+    written = plot.save_figure(figure, results / f"{experiment.name}.png")
+    goal = domains.get(experiment.domain).goal[:2]
+    metrics = runs.read_metrics(folder)
+    rows = []
+    for label, (true, _) in plot.simulate_paths(experiment.domain, policies).items():
+        update = 0 if label == "initial" else int(label.split()[1])
+        distance = np.linalg.norm(true - goal, axis=1)
+        rows.append(dict(run=point.key, policy=label, update=update,
+                         true_return=float(metrics["true_return"][update]),
+                         path_final_distance=float(distance[-1]),
+                         path_closest_distance=float(distance.min())))
+    return [write_table(results / f"{experiment.name}.csv", rows)] + written

@@ -1,0 +1,250 @@
+"""hetpg-reproduce and hetpg.experiments: clear refusals, tables of hand-made results against
+hand-computed statistics, the Sec. 3.2 model test's plumbing against an exact model."""
+
+import csv
+import importlib.util
+import json
+import math
+import pathlib
+import shutil
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from hetpg import domains, experiments, sweeps
+from hetpg.commands import reproduce
+from hetpg.pg import Config
+from hetpg.runs import write_config, write_metrics, write_policy, write_policy_history
+
+ROOT = pathlib.Path(__file__).resolve().parent.parent
+
+
+@pytest.mark.parametrize("args, message", [
+    (["fig5"], "argument {fig2,fig3a,fig3b,fig4,all}: invalid choice: 'fig5'"),
+    (["fig2", "--trajectories", "5", "0"],
+     "argument --trajectories: expected a positive integer, got 0"),
+    (["fig3a", "--trajectories", "x"], "argument --trajectories: expected a positive integer"),
+    (["fig2", "--trials", "0"], "argument --trials: expected a positive integer, got 0"),
+    (["all", "--trials", "-3"], "argument --trials: expected a positive integer, got -3"),
+    (["fig4", "--trajectories", "5", "10"],
+     "argument --trajectories: expected one N for fig4 (it shows one run)"),
+    (["fig2", "--domain", "auv"], "argument --domain: invalid choice: 'auv'"),
+    (["fig3b", "--domain", "usv"], "unrecognized arguments: --domain usv"),
+    (["fig2", "--ray", "not an address"],
+     "argument --ray: expected 'auto', HOST:PORT or ray://HOST:PORT (port 1-65535), got "
+     "'not an address'"),
+    (["fig2", "--ray", "head:70000"], "argument --ray: expected 'auto', HOST:PORT"),
+    pytest.param(["fig2", "--ray", "127.0.0.1:9"],  # nothing listens on the discard port
+                 "argument --ray: cannot reach the Ray cluster at 127.0.0.1:9",
+                 marks=pytest.mark.skipif(not importlib.util.find_spec("ray"),
+                                          reason="Ray is not installed: pip install '.[test]'")),
+])
+def test_bad_arguments_fail_with_a_clear_message(args, message, capsys, tmp_path):
+    with pytest.raises(SystemExit) as exit_:
+        reproduce.main([*args, "--results", str(tmp_path / "r"), "--work", str(tmp_path / "w")]
+                       if args[0] != "fig5" else args)
+    assert exit_.value.code == 2
+    err = capsys.readouterr().err
+    assert message in err and "Traceback" not in err
+    assert not (tmp_path / "r").exists() and not (tmp_path / "w").exists()
+
+
+def test_the_script_is_the_console_command():
+    command = shutil.which("hetpg-reproduce", path=str(pathlib.Path(sys.executable).parent))
+    if command is None:
+        pytest.skip("hetpg-reproduce is not installed (pip install . puts it beside python)")
+    installed = subprocess.run([command, "fig2", "--help"], capture_output=True, text=True,
+                               timeout=120)
+    script = subprocess.run([sys.executable, str(ROOT / "scripts" / "reproduce.py"), "fig2",
+                             "--help"], capture_output=True, text=True, timeout=120)
+    assert installed.returncode == 0 and script.returncode == 0, installed.stderr + script.stderr
+    assert installed.stdout.startswith("usage: hetpg-reproduce fig2")
+    assert installed.stdout == script.stdout
+
+
+def test_paper_and_quick_grids():
+    fig2 = experiments.build("fig2")
+    assert [e.name for e in fig2] == ["fig2-point", "fig2-usv"]
+    assert len(experiments.points_of(fig2)) == 120  # 2 domains x 2 models x 3 N x 10 trials
+    assert {p.settings["updates"] for p in experiments.points_of(fig2)} == {200}
+    (fig3a,) = experiments.build("fig3a", "auv")
+    assert len(fig3a.points) == 2 * 20 * 10
+    assert fig3a.points[0].settings == dict(domain="auv", model="het", trajectories=1, seed=0,
+                                            horizon=20, tol=1e-4, max_iter=1000, n_samples=100)
+    (fig3b,) = experiments.build("fig3b", updates=50)
+    assert {(p.settings["trajectories"], p.settings["horizon"], p.settings["updates"])
+            for p in fig3b.points} == {(5, 100, 50)}
+    (fig4,) = experiments.build("fig4", "usv")
+    assert [p.key for p in fig4.points] == ["fig2-usv/usv-het-n10-t0"]
+    quick = experiments.build("fig2", quick=True)
+    assert all(e.name.endswith("-quick") for e in quick)
+    every = [e for f in experiments.FIGURES for e in experiments.build(f, quick=True)]
+    assert len(experiments.points_of(every)) == 48  # fig4 shares fig2's runs
+
+
+# -- tables of hand-made results -------------------------------------------------------------------
+
+U = 4
+
+
+def make_run(folder, model, trial, returns, closest, mse):
+    """A finished run as hetpg.runs writes it, with chosen numbers (no training)."""
+    config = Config(domain="usv", model=model, trajectories=5, updates=U, seed=trial).resolved()
+    write_config(folder, config)
+    rows = [dict(update=0, true_return=returns[0], final_distance=closest[0] + 1,
+                 closest_distance=closest[0])]
+    for i in range(1, U + 1):
+        row = dict(update=i, true_return=returns[i], final_distance=closest[i] + 1,
+                   closest_distance=closest[i], model_return=0.0, collect_time=0.5,
+                   fit_time=1.0, gradient_time=0.5, em_iterations=3, em_converged=1,
+                   model_mse=mse)
+        row.update({f"mse_{v}": mse for v in domains.get("usv").state_names})
+        rows.append(row)
+    write_metrics(folder, rows)
+    policy = domains.get("usv").make_policy()
+    write_policy(folder, policy)
+    write_policy_history(folder, np.tile(policy.params, (U + 1, 1)))
+
+
+def test_the_fig2_table_of_hand_made_runs(tmp_path):
+    (experiment,) = experiments.build("fig2", "usv", trials=3, updates=U, trajectories=[5])
+    results = tmp_path / "results"
+    far = [50.0] * (U + 1)
+    het = {0: ([-900, -500, -300, -200, -100], [60, 40, 8, 9, 5]),     # reached at 2, stays
+           1: ([-900, -600, -400, -300, -200], [60, 40, 30, 6, 7]),    # reached at 3, stays
+           2: ([-900, -700, -500, -400, -300], [60, 40, 9, 30, 20])}   # reached at 2, leaves
+    for trial, (returns, closest) in het.items():
+        make_run(results / "fig2-usv" / f"usv-het-n5-t{trial}", "het", trial, returns, closest,
+                 mse=float(trial + 1))
+    make_run(results / "fig2-usv" / "usv-gp-n5-t0", "gp", 0, [-900, -800, -800, -800, -700],
+             far, mse=10.0)
+    # a gp run cut short (3 updates of 4): not finished, not in the table
+    short = results / "fig2-usv" / "usv-gp-n5-t1"
+    make_run(short, "gp", 1, [-900] * (U + 1), far, mse=10.0)
+    lines = (short / "metrics.csv").read_text().splitlines(keepends=True)
+    (short / "metrics.csv").write_text("".join(lines[:-1]))
+    written = experiments.summarise(experiment, results)
+    assert [p.name for p in written] == ["fig2-usv.csv", "fig2-usv.png"]
+    with open(results / "fig2-usv.csv") as f:
+        het_row, gp_row = list(csv.DictReader(f))
+    # final returns -100, -200, -300: mean -200, sd 100, SE 100 / sqrt(3)
+    assert (het_row["model"], het_row["N"], het_row["trials"]) == ("het", "5", "3")
+    assert float(het_row["final_return_mean"]) == pytest.approx(-200.0)
+    assert float(het_row["final_return_se"]) == pytest.approx(100 / math.sqrt(3), rel=1e-6)
+    # goal region (closest approach <= 10 m) first reached at updates 2, 3, 2: mean 7/3,
+    # SE = sd([2, 3, 2]) / sqrt(3) = (1 / sqrt(3)) / sqrt(3) = 1 / 3
+    assert float(het_row["reached_share"]) == 1.0
+    assert float(het_row["updates_to_goal_mean"]) == pytest.approx(7 / 3)
+    assert float(het_row["updates_to_goal_se"]) == pytest.approx(1 / 3, rel=1e-6)
+    # converged: in the region at the last ceil(4 / 10) = 1 update: trials 0 and 1
+    assert float(het_row["converged_share"]) == pytest.approx(2 / 3)
+    assert float(het_row["model_mse_mean"]) == pytest.approx(2.0)  # mse 1, 2, 3
+    assert float(het_row["final_closest_mean"]) == pytest.approx((5 + 7 + 20) / 3)
+    assert float(het_row["run_seconds_mean"]) == pytest.approx(4 * 2.0)
+    assert (gp_row["model"], gp_row["trials"]) == ("gp", "1")
+    assert float(gp_row["final_return_mean"]) == -700.0 and gp_row["final_return_se"] == ""
+    assert float(gp_row["reached_share"]) == 0.0 and gp_row["updates_to_goal_mean"] == ""
+
+
+def test_the_fig3a_table_of_hand_made_model_tests(tmp_path):
+    (experiment,) = experiments.build("fig3a", "point", trials=2, trajectories=[1, 3])
+    results = tmp_path / "results"
+    names = domains.get("point").state_names
+    for point in experiment.points:
+        t, n = point.settings["seed"], point.settings["trajectories"]
+        base = {"x": 4.0 + 2 * t, "x_dot": 0.5, "y": 2.0 + 2 * t, "y_dot": 0.25}
+        em = None if point.settings["model"] == "gp" else [8, 12][t]
+        result = dict(format=experiments.ModelErrorTask.FORMAT,
+                      version=experiments.ModelErrorTask.VERSION, settings=point.settings,
+                      state_names=list(names), n_train=20 * n, fit_seconds=1.0,
+                      em_iterations=em, em_iterations_per_output=None,
+                      em_converged=None if em is None else True,
+                      rollout={k: v / n for k, v in base.items()},
+                      rollout_observed=base, one_step=base)
+        sweeps.write_results(sweeps.results_folder(results, point), {
+            experiments.ModelErrorTask.FILE: json.dumps(result).encode()})
+    written = experiments.summarise(experiment, results)
+    assert [p.name for p in written] == ["fig3a-point.csv", "fig3a-point.png"]
+    with open(results / "fig3a-point.csv") as f:
+        rows = {(r["model"], r["N"]): r for r in csv.DictReader(f)}
+    row = rows[("het", "3")]
+    # horizontal MSE per trial: mean(x, y) / 3 = (3 + 2t) / 3 -> 1 and 5/3: mean 4/3, SE 1/3
+    assert float(row["horizontal_mse_mean"]) == pytest.approx(4 / 3)
+    assert float(row["horizontal_mse_se"]) == pytest.approx(1 / 3, rel=1e-6)
+    assert float(row["horizontal_mse_median"]) == pytest.approx(4 / 3)
+    assert float(row["rollout_mse_x_dot_mean"]) == pytest.approx(0.5 / 3)
+    assert float(row["em_iterations_mean"]) == 10.0 and float(row["em_iterations_max"]) == 12
+    assert float(row["em_under_10_share"]) == 0.5
+    assert rows[("gp", "1")]["em_iterations_mean"] == ""
+
+
+def test_fig4_draws_a_fig2_runs_policy_history(tmp_path):
+    (experiment,) = experiments.build("fig4", "usv", updates=U, trajectories=[5])
+    results = tmp_path / "results"
+    (point,) = experiment.points
+    make_run(sweeps.results_folder(results, point), "het", 0, [-900, -500, -300, -200, -100],
+             [60, 40, 8, 9, 5], mse=1.0)
+    written = experiments.summarise(experiment, results)
+    assert [p.name for p in written] == ["fig4-usv.csv", "fig4-usv.png"]
+    with open(results / "fig4-usv.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert [r["policy"] for r in rows][0] == "initial" and rows[-1]["update"] == str(U)
+    assert [float(r["true_return"]) for r in rows][-1] == -100.0
+
+
+# -- the model test (Sec. 3.2) --------------------------------------------------------------------
+
+
+class ExactModel:
+    """Predicts the test trajectory's true next state from the row its action identifies."""
+
+    def __init__(self, log):
+        self.log = log
+
+    def predict(self, X):
+        n = self.log.states.shape[1]
+        rows = [int(np.flatnonzero(np.all(self.log.actions == x[n:], axis=1))[0]) for x in X]
+        return self.log.true_next[rows] - X[:, :n], np.zeros((len(X), n))
+
+
+def test_an_exact_model_rolls_out_the_true_trajectory():
+    domain = domains.get("point")
+    log = experiments.random_policy_data(domain, 1, seed=3, horizon=20, stream=1)
+    spec = domain.make_env().action_spec()
+    assert log.actions.shape == (20, 2)
+    assert np.all(log.actions >= spec.minimum) and np.all(log.actions <= spec.maximum)
+    errors = experiments.trajectory_errors(ExactModel(log), log)
+    np.testing.assert_allclose(errors["rollout"], 0.0, atol=1e-20)
+    np.testing.assert_allclose(errors["one_step"], 0.0, atol=1e-20)
+    np.testing.assert_allclose(errors["rollout_observed"],
+                               np.mean((log.next_states - log.true_next) ** 2, axis=0), atol=1e-20)
+    assert errors["rollout_observed"][0] > 0.1  # x is observed through the USBL's noise
+
+
+def test_training_sets_grow_by_trajectories_and_the_test_trajectory_is_apart():
+    domain = domains.get("usv")
+    two = experiments.random_policy_data(domain, 2, seed=5, horizon=20, stream=0)
+    three = experiments.random_policy_data(domain, 3, seed=5, horizon=20, stream=0)
+    test = experiments.random_policy_data(domain, 1, seed=5, horizon=20, stream=1)
+    np.testing.assert_array_equal(three.states[:40], two.states)
+    assert not np.allclose(test.states[0], three.states[[0, 20, 40]])
+
+
+def test_one_model_test_point_records_its_em_iterations(tmp_path):
+    result = experiments.model_test("point", "het", 2, seed=0, horizon=20, max_iter=3,
+                                    n_samples=10)
+    assert 1 <= result["em_iterations"] <= 3 and result["n_train"] == 40
+    assert set(result["rollout"]) == set(domains.get("point").state_names)
+    assert all(v is None or v >= 0 for v in result["rollout"].values())
+
+
+@pytest.mark.slow
+def test_all_quick_completes_on_a_pool(tmp_path):
+    assert reproduce.main(["all", "--quick", "--workers", "2", "--no-progress", "--results",
+                           str(tmp_path / "results"), "--work", str(tmp_path / "runs")]) == 0
+    for name in ("fig2-point", "fig2-usv", "fig3a-point", "fig3a-usv", "fig3a-auv",
+                 "fig3b-auv", "fig4-point", "fig4-usv"):
+        assert (tmp_path / "results" / f"{name}-quick.csv").is_file()
+        assert (tmp_path / "results" / f"{name}-quick.png").is_file()

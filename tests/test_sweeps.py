@@ -1,0 +1,300 @@
+"""Sweeps (hetpg.sweeps): the same numbers on every backend, resumption after a killed driver,
+results that come back from nodes sharing no filesystem, atomic results folders, commits."""
+
+import json
+import os
+import pathlib
+import shutil
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from hetpg import experiments, runs, sweeps
+from hetpg.commands import reproduce
+
+try:
+    import ray
+except ImportError:  # the cluster and test extras install it
+    ray = None
+needs_ray = pytest.mark.skipif(ray is None, reason="Ray is not installed: pip install '.[test]' "
+                               "(or '.[cluster]')")
+
+QUICK = ["fig2", "--domain", "point", "--quick", "--no-progress"]
+DRIVER = "import sys\nfrom hetpg.commands.reproduce import main\nsys.exit(main(sys.argv[1:]))"
+
+
+def reproduce_main(*args):
+    return reproduce.main([*map(str, args)])
+
+
+def quick_points():
+    (experiment,) = experiments.build("fig2", "point", quick=True)
+    return experiment.points
+
+
+def numbers(folder):
+    """What every backend must repeat: metrics without wall-clock columns, policy history."""
+    metrics = runs.read_metrics(folder)
+    return ({k: v for k, v in metrics.items() if not k.endswith("_time")},
+            runs.read_policy_history(folder))
+
+
+def assert_same_results(results, reference, points):
+    for point in points:
+        (a, ha), (b, hb) = (numbers(sweeps.results_folder(r, point))
+                            for r in (results, reference))
+        assert a.keys() == b.keys()
+        for key in a:
+            np.testing.assert_array_equal(a[key], b[key], err_msg=f"{point.key}: {key}")
+        np.testing.assert_array_equal(ha, hb)
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory):
+    """The quick fig2 point grid, in-process (--workers 1): the numbers every backend repeats."""
+    root = tmp_path_factory.mktemp("reference")
+    assert reproduce_main(*QUICK, "--workers", 1, "--results", root / "results",
+                          "--work", root / "runs") == 0
+    return root / "results"
+
+
+def test_grid_names_runs_deterministically_and_trial_t_is_seed_t():
+    points = sweeps.grid("fig2-usv", ["usv"], ["het", "gp"], [5, 10], 3, updates=7)
+    assert len(points) == 12 and len({p.key for p in points}) == 12
+    point = next(p for p in points if p.name == "usv-gp-n10-t2")
+    assert point.settings == dict(domain="usv", model="gp", trajectories=10, seed=2, updates=7)
+    assert point.key == "fig2-usv/usv-gp-n10-t2"
+
+
+def test_quick_grid_in_process_writes_every_runs_small_files(reference):
+    for point in quick_points():
+        folder = sweeps.results_folder(reference, point)
+        assert sorted(p.name for p in folder.iterdir()) == sorted(
+            [*sweeps.TrainTask.FILES, sweeps.RUN_INFO])  # no checkpoint, transitions, lock
+        assert len(runs.read_metrics(folder)["update"]) == point.settings["updates"] + 1
+    log = json.loads((reference / "fig2-point-quick" / sweeps.SWEEP_LOG).read_text())
+    (session,) = log["sessions"]
+    assert session["finished"] == 4 and session["backend"] == "in-process"
+    assert (reference / "fig2-point-quick.csv").is_file()
+    assert (reference / "fig2-point-quick.png").is_file()
+
+
+def test_quick_grid_on_a_pool_of_two_gives_the_in_process_numbers(tmp_path, reference):
+    assert reproduce_main(*QUICK, "--workers", 2, "--results", tmp_path / "results",
+                          "--work", tmp_path / "runs") == 0
+    assert_same_results(tmp_path / "results", reference, quick_points())
+    (session,) = sweeps.read_sessions(tmp_path / "results", "fig2-point-quick")
+    assert session["backend"] == "local pool of 2 workers" and session["finished"] == 4
+
+
+def test_a_restarted_sweep_skips_finished_runs_even_without_its_work_directory(tmp_path,
+                                                                               reference):
+    results = tmp_path / "results"  # what a fresh clone holds: the committed results only
+    shutil.copytree(reference, results)
+    kept = {f: f.stat().st_mtime_ns for f in results.glob("fig2-point-quick/*/*")}
+    assert reproduce_main(*QUICK, "--workers", 1, "--results", results, "--work",
+                          tmp_path / "runs") == 0
+    assert {f: f.stat().st_mtime_ns for f in results.glob("fig2-point-quick/*/*")} == kept
+    assert not (tmp_path / "runs").exists()
+    sessions = sweeps.read_sessions(results, "fig2-point-quick")
+    assert [(s["finished"], s["skipped"]) for s in sessions] == [(4, 0)]  # nothing to record
+
+
+def _descendants(pid):
+    """Pids of the live processes below `pid` (from /proc)."""
+    children = {}
+    for stat in pathlib.Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except (OSError, IndexError):
+            continue
+        if fields[0] not in ("Z", "X"):
+            children.setdefault(int(fields[1]), []).append(int(stat.parent.name))
+    found, todo = set(), [pid]
+    while todo:
+        for child in children.get(todo.pop(), []):
+            found.add(child)
+            todo.append(child)
+    return found
+
+
+def _running(pids):
+    return {p for p in pids if pathlib.Path(f"/proc/{p}").exists()
+            and pathlib.Path(f"/proc/{p}/stat").read_text().rsplit(")", 1)[1].split()[0]
+            not in ("Z", "X")}
+
+
+def test_a_killed_driver_resumes_without_redoing_finished_runs(tmp_path):
+    results, work = tmp_path / "results", tmp_path / "runs"
+    args = [*QUICK, "--updates", "4", "--workers", "2", "--results", str(results),
+            "--work", str(work)]
+    driver = subprocess.Popen([sys.executable, "-c", DRIVER, *args], stdout=subprocess.PIPE,
+                              stderr=subprocess.PIPE, text=True)
+    points = quick_points()
+    deadline = time.time() + 240
+    try:
+        while True:  # one run finished and another part-way: kill the driver (not its workers)
+            finished = [p for p in points if (sweeps.results_folder(results, p)
+                                              / runs.METRICS).is_file()]
+            partial = [p for p in points if p not in finished and
+                       (work / p.key / runs.TRANSITIONS / "update-0001.npz").is_file()]
+            if finished and partial:
+                workers = _descendants(driver.pid)  # the forkserver and the pool's workers
+                driver.send_signal(signal.SIGKILL)
+                break
+            assert driver.poll() is None and time.time() < deadline, driver.communicate()
+            time.sleep(0.02)
+    finally:
+        driver.kill()
+        driver.wait()
+    # The orphaned workers notice and stop part-way (they do not finish runs nobody collects).
+    assert len(workers) >= 3
+    deadline = time.time() + 10
+    while _running(workers):
+        assert time.time() < deadline, f"workers {_running(workers)} outlived their driver"
+        time.sleep(0.1)
+    finished = [p for p in points if (sweeps.results_folder(results, p) / runs.METRICS).is_file()]
+    kept = {f: f.stat().st_mtime_ns for p in finished
+            for f in sweeps.results_folder(results, p).iterdir()}
+    started = {p.key: (work / p.key / runs.TRANSITIONS / "update-0001.npz").stat().st_mtime_ns
+               for p in points if p not in finished
+               and (work / p.key / runs.TRANSITIONS / "update-0001.npz").is_file()}
+    assert started
+    result = subprocess.run([sys.executable, "-c", DRIVER, *args], capture_output=True,
+                            text=True, timeout=300)
+    assert result.returncode == 0, result.stderr
+    assert f"({len(finished)} were already finished, 0 failed)" in result.stdout
+    assert {f: f.stat().st_mtime_ns for f in kept} == kept  # finished runs untouched
+    for key, stamp in started.items():  # part-way runs resumed, not started again
+        assert (work / key / runs.TRANSITIONS / "update-0001.npz").stat().st_mtime_ns == stamp
+    for point in points:
+        assert len(runs.read_metrics(sweeps.results_folder(results, point))["update"]) == 5
+
+
+def test_results_folders_are_replaced_whole_and_leftovers_removed(tmp_path):
+    folder = tmp_path / "exp" / "run"
+    sweeps.write_results(folder, {"a.txt": b"old", "b.txt": b"old"})
+    sweeps.write_results(folder, {"a.txt": b"new"})
+    assert sorted(p.name for p in folder.iterdir()) == ["a.txt"]
+    assert (folder / "a.txt").read_bytes() == b"new"
+    assert sorted(p.name for p in (tmp_path / "exp").iterdir()) == ["run"]
+    leftover = tmp_path / "exp" / ".run.partial.abc123"  # a driver killed mid-copy
+    leftover.mkdir()
+    sweeps._remove_partial(tmp_path, ["exp"])
+    assert not leftover.exists()
+
+
+def test_a_results_folder_of_other_settings_is_refused_by_name(tmp_path, reference):
+    points = quick_points()
+    other = [sweeps.Point(p.experiment, p.name, p.task, dict(p.settings, n_samples=11))
+             for p in points]
+    with pytest.raises(sweeps.SweepError, match=r"config.json: n_samples is 10 but the sweep "
+                                                r"asks 11"):
+        sweeps.run_sweep(other, reference, tmp_path / "runs", progress=False)
+    assert not (tmp_path / "runs").exists()
+
+
+def _git(repo, *args):
+    env = dict(os.environ, GIT_AUTHOR_NAME="t", GIT_AUTHOR_EMAIL="t@example.com",
+               GIT_COMMITTER_NAME="t", GIT_COMMITTER_EMAIL="t@example.com")
+    return subprocess.run(["git", "-C", str(repo), *args], capture_output=True, text=True,
+                          env=env, check=True).stdout
+
+
+def test_commit_makes_one_commit_per_finished_run(tmp_path, monkeypatch):
+    repo = tmp_path / "repo"
+    repo.mkdir()
+    _git(repo, "init", "-q")
+    (repo / ".gitignore").write_text("runs/\n")
+    (repo / "unrelated.txt").write_text("staged, not ours to commit\n")
+    _git(repo, "add", "unrelated.txt")
+    for key, value in dict(GIT_AUTHOR_NAME="t", GIT_AUTHOR_EMAIL="t@example.com",
+                           GIT_COMMITTER_NAME="t", GIT_COMMITTER_EMAIL="t@example.com").items():
+        monkeypatch.setenv(key, value)
+    points = sweeps.grid("tiny", ["point"], ["het", "gp"], [2], 1, updates=1, n_samples=10,
+                         max_iter=2)
+    report = sweeps.run_sweep(points, repo / "results", repo / "runs", commit_runs=True,
+                              progress=False)
+    assert len(report.finished) == 2
+    log = _git(repo, "log", "--format=%s").splitlines()
+    assert len(log) == 2
+    for back, message in enumerate(log):
+        (point,) = [p for p in points if p.key in message]
+        final = runs.read_metrics(sweeps.results_folder(repo / "results", point))["true_return"]
+        assert message == f"results: {point.key}: final true return {final[-1]:.1f} after 1 updates"
+        files = _git(repo, "show", "--name-only", "--format=", f"HEAD~{back}").split()
+        assert sorted(files) == sorted(
+            [f"results/{point.key}/{name}" for name in (*sweeps.TrainTask.FILES, sweeps.RUN_INFO)]
+            + [f"results/tiny/{sweeps.SWEEP_LOG}"])
+    assert "unrelated.txt" in _git(repo, "diff", "--cached", "--name-only")  # still staged
+    with pytest.raises(sweeps.SweepError, match="ignored by git"):
+        sweeps.run_sweep(points, repo / "runs" / "results", repo / "work", commit_runs=True,
+                         progress=False)
+
+
+def test_the_overhead_probe_measures_submit_to_written_less_the_run(tmp_path):
+    points = [sweeps.Point("probe", f"p{i}", sweeps.ProbeTask, dict(seconds=0.05, size=1000))
+              for i in range(3)]
+    report = sweeps.run_sweep(points, tmp_path / "results", tmp_path / "runs", progress=False)
+    assert len(report.finished) == 3 and all(s >= 0.05 for s in report.run_seconds)
+    assert all(0 <= o < 0.5 for o in report.overhead_seconds)
+    assert (tmp_path / "results" / "probe" / "p0" / sweeps.ProbeTask.FILE).stat().st_size == 1000
+    again = sweeps.run_sweep(points, tmp_path / "results", tmp_path / "runs", progress=False)
+    assert len(again.finished) == 3  # never finished: a probe always runs
+
+
+# -- Ray ------------------------------------------------------------------------------------------
+
+
+@needs_ray
+def test_quick_grid_on_a_local_ray_instance(tmp_path, reference):
+    result = subprocess.run(
+        [sys.executable, "-c", DRIVER, *QUICK, "--ray", "--workers", "2", "--results",
+         str(tmp_path / "results"), "--work", str(tmp_path / "runs")],
+        capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stderr
+    assert "on a local Ray instance (2 CPUs" in result.stdout
+    assert_same_results(tmp_path / "results", reference, quick_points())
+
+
+@pytest.fixture(scope="module")
+def cluster(tmp_path_factory):
+    """A head without CPUs and two one-CPU nodes, each with its own work directory
+    ($HETPG_NODE_WORK): the nodes share no run files."""
+    from ray.cluster_utils import Cluster
+
+    root = tmp_path_factory.mktemp("nodes")
+    nodes = [root / "node-a", root / "node-b"]
+    made = Cluster(initialize_head=True, head_node_args=dict(num_cpus=0, include_dashboard=False))
+    try:
+        for node in nodes:
+            made.add_node(num_cpus=1, env_vars={"HETPG_NODE_WORK": str(node)})
+        ray.init(address=made.address, log_to_driver=False)
+        yield made, nodes
+    finally:
+        ray.shutdown()
+        made.shutdown()
+
+
+@needs_ray
+def test_two_nodes_without_a_shared_work_directory_send_every_run_back(tmp_path, cluster,
+                                                                       reference):
+    made, nodes = cluster
+    points = quick_points()
+    backend = sweeps.Ray(made.address)
+    assert backend.capacity == 2 and not backend.owned  # the fixture's connection, kept
+    report = sweeps.run_sweep(points, tmp_path / "results", "$HETPG_NODE_WORK/runs", backend,
+                              progress=False)
+    assert len(report.finished) == 4 and not report.failed
+    on_node = [{p.parent.name + "/" + p.name for p in (node / "runs").glob("*/*")}
+               for node in nodes]
+    assert all(on_node) and not on_node[0] & on_node[1]  # both nodes ran, apart
+    assert on_node[0] | on_node[1] == {p.key for p in points}
+    assert_same_results(tmp_path / "results", reference, points)  # every run's files came back
+    assert not list(tmp_path.glob("*HETPG*"))
+    assert ray.is_initialized()
+
