@@ -322,9 +322,47 @@ def bench_render(args):
     return rows
 
 
+def bench_sweep(args):
+    """hetpg-reproduce's quick grid (``all --quick``) on each backend: wall time, and per-run
+    overhead (submitted to written, less the run itself) against the run time."""
+    import statistics
+
+    from hetpg import experiments, sweeps
+
+    points = experiments.points_of(
+        [e for figure in experiments.FIGURES for e in experiments.build(figure, quick=True)])
+    if args.quick:
+        points = points[:8]
+    backends = [("in-process", lambda: sweeps.make_backend(workers=1)),
+                ("pool, 2 workers", lambda: sweeps.make_backend(workers=2))]
+    try:
+        import ray  # noqa: F401
+        backends.append(("local Ray, 2 CPUs", lambda: sweeps.make_backend(workers=2, ray="local")))
+    except ImportError:
+        print("\n(sweep: Ray is not installed; pip install '.[cluster]' for its row)")
+    rows = []
+    for name, make in backends:
+        with tempfile.TemporaryDirectory() as tmp:
+            backend = make()
+            try:
+                report = sweeps.run_sweep(points, results=os.path.join(tmp, "results"),
+                                          work=os.path.join(tmp, "runs"), backend=backend,
+                                          progress=False)
+            finally:
+                backend.close()
+        run, over = report.run_seconds, report.overhead_seconds
+        rows.append([name, str(len(run)), report.wall_seconds, report.startup_seconds,
+                     statistics.median(run), 1000 * statistics.median(over),
+                     100 * sum(over) / sum(run)])
+    _table("sweep: the quick reproduction grid per backend; goal overhead < 5 % of a run "
+           "(paper-scale runs last minutes, these seconds)",
+           ["backend", "runs", "wall s", "start-up s", "median run s", "median overhead ms",
+            "overhead % of run time"], rows)
+
+
 SECTIONS = {"gp": bench_gp, "hetgp": bench_hetgp, "predict": bench_predict,
             "suite": bench_suite, "rollout": bench_rollout, "update": bench_update,
-            "render": bench_render}
+            "render": bench_render, "sweep": bench_sweep}
 
 
 def main(argv=None):
