@@ -326,12 +326,17 @@ def _worker_start(driver):
 
 
 class ProcessPool:
-    """A local pool of `workers` processes (forkserver: each starts with hetpg imported)."""
+    """A local pool of `workers` processes (forkserver).
+
+    Nothing is preloaded into the forkserver: it starts as ``python -c``, whose sys.path begins
+    with the working directory, and from a checkout with a non-editable install that would
+    import the source folders (without the built plugin library) instead of the installed
+    package. Each worker imports hetpg after it has taken the driver's sys.path.
+    """
 
     def __init__(self, workers):
         start = time.perf_counter()
         context = multiprocessing.get_context("forkserver")
-        context.set_forkserver_preload(["hetpg.sweeps"])
         self.executor = concurrent.futures.ProcessPoolExecutor(
             workers, mp_context=context, initializer=_worker_start, initargs=(os.getpid(),))
         self.capacity = workers
@@ -355,6 +360,17 @@ class ProcessPool:
 
     def close(self, cancel=False):
         self.executor.shutdown(wait=not cancel, cancel_futures=cancel)
+
+
+@contextlib.contextmanager
+def _working_directory(path):
+    """Runs the block with `path` as the working directory (contextlib.chdir of Python 3.11)."""
+    before = os.getcwd()
+    os.chdir(path)
+    try:
+        yield
+    finally:
+        os.chdir(before)
 
 
 _RAY_ADDRESS = re.compile(r"^(ray://)?(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9.-]+):(\d{1,5})$")
@@ -403,16 +419,19 @@ class Ray:
         self.owned = not ray.is_initialized()
         if self.owned:
             options = dict(log_to_driver=False, logging_level="WARNING")
-            if address is None:
-                ray.init(num_cpus=workers or default_workers(), include_dashboard=False,
-                         **options)
-            else:
-                _reachable(address)
-                try:
-                    ray.init(address=address, **options)
-                except (ConnectionError, RuntimeError, ValueError) as error:
-                    raise SweepError(f"cannot connect to the Ray cluster at {address}: "
-                                     f"{error}") from error
+            # Ray puts the driver's working directory on every worker's sys.path: from a
+            # checkout with a non-editable install, that would shadow the installed package.
+            with _working_directory(tempfile.gettempdir()):
+                if address is None:
+                    ray.init(num_cpus=workers or default_workers(), include_dashboard=False,
+                             **options)
+                else:
+                    _reachable(address)
+                    try:
+                        ray.init(address=address, **options)
+                    except (ConnectionError, RuntimeError, ValueError) as error:
+                        raise SweepError(f"cannot connect to the Ray cluster at {address}: "
+                                         f"{error}") from error
         cpus = int(ray.cluster_resources().get("CPU", 0))
         if cpus < 1:
             self.close()

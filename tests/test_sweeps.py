@@ -8,6 +8,7 @@ import shutil
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 
 import numpy as np
@@ -15,6 +16,10 @@ import pytest
 
 from hetpg import experiments, runs, sweeps
 from hetpg.commands import reproduce
+
+# Subprocesses and Ray run outside the checkout, so that they import the installed package
+# (with its built plugin library), not the source folders a cwd of the checkout puts first.
+OUTSIDE = tempfile.gettempdir()
 
 try:
     import ray
@@ -133,7 +138,7 @@ def test_a_killed_driver_resumes_without_redoing_finished_runs(tmp_path):
     args = [*QUICK, "--updates", "4", "--workers", "2", "--results", str(results),
             "--work", str(work)]
     driver = subprocess.Popen([sys.executable, "-c", DRIVER, *args], stdout=subprocess.PIPE,
-                              stderr=subprocess.PIPE, text=True)
+                              stderr=subprocess.PIPE, text=True, cwd=OUTSIDE)
     points = quick_points()
     deadline = time.time() + 240
     try:
@@ -165,7 +170,7 @@ def test_a_killed_driver_resumes_without_redoing_finished_runs(tmp_path):
                and (work / p.key / runs.TRANSITIONS / "update-0001.npz").is_file()}
     assert started
     result = subprocess.run([sys.executable, "-c", DRIVER, *args], capture_output=True,
-                            text=True, timeout=300)
+                            text=True, timeout=300, cwd=OUTSIDE)
     assert result.returncode == 0, result.stderr
     assert f"({len(finished)} were already finished, 0 failed)" in result.stdout
     assert {f: f.stat().st_mtime_ns for f in kept} == kept  # finished runs untouched
@@ -255,7 +260,7 @@ def test_quick_grid_on_a_local_ray_instance(tmp_path, reference):
     result = subprocess.run(
         [sys.executable, "-c", DRIVER, *QUICK, "--ray", "--workers", "2", "--results",
          str(tmp_path / "results"), "--work", str(tmp_path / "runs")],
-        capture_output=True, text=True, timeout=300)
+        capture_output=True, text=True, timeout=300, cwd=OUTSIDE)
     assert result.returncode == 0, result.stderr
     assert "on a local Ray instance (2 CPUs" in result.stdout
     assert_same_results(tmp_path / "results", reference, quick_points())
@@ -269,11 +274,17 @@ def cluster(tmp_path_factory):
 
     root = tmp_path_factory.mktemp("nodes")
     nodes = [root / "node-a", root / "node-b"]
-    made = Cluster(initialize_head=True, head_node_args=dict(num_cpus=0, include_dashboard=False))
+    before = os.getcwd()
+    os.chdir(OUTSIDE)  # Ray puts the driver's working directory on the workers' sys.path
     try:
+        made = Cluster(initialize_head=True,
+                       head_node_args=dict(num_cpus=0, include_dashboard=False))
         for node in nodes:
             made.add_node(num_cpus=1, env_vars={"HETPG_NODE_WORK": str(node)})
         ray.init(address=made.address, log_to_driver=False)
+    finally:
+        os.chdir(before)
+    try:
         yield made, nodes
     finally:
         ray.shutdown()
