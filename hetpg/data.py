@@ -28,7 +28,8 @@ import numpy as np
 from hetpg import checks
 
 TARGETS = ("delta", "absolute")
-_FIELDS = ("states", "actions", "next_states", "true_states", "true_next", "rewards", "episode")
+# The arrays of a Transitions log, in the order of its fields (and of its .npz files).
+FIELDS = ("states", "actions", "next_states", "true_states", "true_next", "rewards", "episode")
 
 
 @dataclasses.dataclass
@@ -62,21 +63,21 @@ class Transitions:
         if len(self) == 0:
             return other
         offset = self.episode.max() + 1
-        merged = {f: np.concatenate([getattr(self, f), getattr(other, f)]) for f in _FIELDS}
+        merged = {f: np.concatenate([getattr(self, f), getattr(other, f)]) for f in FIELDS}
         merged["episode"] = np.concatenate([self.episode, other.episode + offset])
         return Transitions(**merged)
 
     def save(self, path):
         """Writes the log to `path` (.npz) atomically."""
-        write_atomic(path, lambda f: np.savez(f, **{k: getattr(self, k) for k in _FIELDS}))
+        write_atomic(path, lambda f: np.savez(f, **{k: getattr(self, k) for k in FIELDS}))
 
     @classmethod
     def load(cls, path):
         with np.load(path) as data:
-            missing = [f for f in _FIELDS if f not in data]
+            missing = [f for f in FIELDS if f not in data]
             if missing:
                 raise ValueError(f"{path}: not a transition log (missing {missing})")
-            return cls(**{f: data[f] for f in _FIELDS})
+            return cls(**{f: data[f] for f in FIELDS})
 
     @classmethod
     def empty(cls, n_state, n_action):
@@ -132,14 +133,14 @@ def collect(env, domain, policy, n_trajectories, explore=0.0, rng=None):
 
     explore, rng: as for :func:`episode`.
     """
-    rows = {f: [] for f in _FIELDS}
+    rows = {f: [] for f in FIELDS}
     for index in range(n_trajectories):
         state = true_state = None
         for timestep, action in episode(env, domain, policy, explore, rng):
             next_state = domain.observe(timestep.observation)
             true_next = domain.true_state(env.physics.state())
             if action is not None:
-                for field, value in zip(_FIELDS, (state, action, next_state, true_state,
+                for field, value in zip(FIELDS, (state, action, next_state, true_state,
                                                   true_next, timestep.reward, index)):
                     rows[field].append(value)
             state, true_state = next_state, true_next

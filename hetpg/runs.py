@@ -49,7 +49,7 @@ import zipfile
 import numpy as np
 
 from hetpg import checks, gp
-from hetpg.data import _FIELDS as TRANSITION_FIELDS
+from hetpg.data import FIELDS as TRANSITION_FIELDS
 from hetpg.data import Transitions, current_umask, write_atomic, write_json
 from hetpg.pg import Config, Trainer
 from hetpg.policy import policy_from_dict

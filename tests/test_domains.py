@@ -29,9 +29,10 @@ def test_goal_and_start_are_the_tasks(name):
     # The environment's own reward is zero exactly at the domain's goal position, and the start
     # the environment resets to is the domain's start state.
     np.testing.assert_array_equal(domain.true_state(env.physics.state()), domain.start_state)
+    # The goal the learner rewards is where the simulated goal site stands.
+    goal = domain.goal_state[list(domain.position_index)]
+    np.testing.assert_array_equal(env.physics.goal_position()[:goal.size], goal)
     assert domain.reward(domain.goal_state[None])[0] == 0.0
-    np.testing.assert_array_equal(domain.goal_state[list(domain.position_index)],
-                                  domain.task.GOAL)
 
 
 @pytest.mark.parametrize("name", domains.NAMES)

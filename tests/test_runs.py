@@ -130,21 +130,35 @@ def test_a_trusted_old_pickle_checkpoint_resumes_and_is_converted(tmp_path, refe
 # 2. One writer ---------------------------------------------------------------------------------
 
 def test_a_second_writer_is_refused_at_once_with_the_holders_pid(tmp_path):
-    out = tmp_path / "run"
-    code = "import sys\nfrom hetpg.commands.train import main\nsys.exit(main(sys.argv[1:]))"
+    out, go = tmp_path / "run", tmp_path / "go"
+    # The first writer holds at its first update until the second has tried, so the two
+    # overlap however fast the machine is.
+    code = textwrap.dedent(f"""
+        import pathlib, sys, time
+        from hetpg import runs
+        real = runs.Run.step
+        def step(self):
+            while not pathlib.Path({str(go)!r}).exists():
+                time.sleep(0.05)
+            return real(self)
+        runs.Run.step = step
+        from hetpg.commands.train import main
+        sys.exit(main(sys.argv[1:]))
+        """)
     first = subprocess.Popen([sys.executable, "-c", code, "--out", str(out), *ARGS[:-4],
                               "--updates", "3", "--n-samples", "10", "--max-iter", "2"],
                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                              cwd=OUTSIDE)
     try:
         deadline = time.time() + 120
-        while not (tmp_path / ".run.lock").exists() and not (out / runs.LOCK).exists():
+        while not (out / runs.CONFIG).exists():  # created: the writer is at its first update
             assert time.time() < deadline and first.poll() is None, first.stderr.read()
             time.sleep(0.05)
         started = time.time()
         second = train("--out", out, *ARGS[:6], "--seed", "4")  # another seed, same --out
         assert second.returncode == 2, second.stderr
         assert f"pid {first.pid}" in second.stderr and time.time() - started < 60
+        go.touch()
         assert first.wait(timeout=300) == 0
     finally:
         if first.poll() is None:
