@@ -68,14 +68,15 @@ int64, never object arrays) or JSON scalars (str, int, float, bool, None). A che
 the arrays in an ``.npz`` (read back with ``allow_pickle=False``) and the rest as JSON;
 ``from_state(state)`` rebuilds the fitted model, recomputing its Cholesky factors from the data
 and hyperparameters, and predicts, evaluates and warm-starts bit for bit as the original.
-``STATE_VERSION`` is bumped whenever this layout changes; ``from_state`` refuses other versions.
+``STATE_VERSION`` is bumped whenever this layout changes; ``from_state`` reads versions 1 and 2
+(version 1 lacks ``search`` and the curvatures) and refuses others.
 n training points, d inputs, m outputs; "standardised" as above:
 
 =====================  =========  ===============================================================
 key                    value      meaning
 =====================  =========  ===============================================================
 ``format``             str        ``"hetpg.gp"`` (``STATE_FORMAT``)
-``version``            int        ``STATE_VERSION`` (1)
+``version``            int        ``STATE_VERSION`` (2)
 ``class``              str        ``"GP"`` or ``"HeteroscedasticGP"``
 constructor arguments  scalars    every ``__init__`` argument by name; ``seed`` an int or None
 ``X``                  (n, d)     standardised training inputs (float64)
@@ -94,6 +95,11 @@ HeteroscedasticGP only:
 ``delta_theta``        (m,)       ``delta_theta_``
 ``n_iter``             int        ``n_iter_`` (= max of ``n_iter_per_output``)
 ``converged``          bool       ``converged_``
+``f_curvature``        (m, d+1,   per output, the -Hessian estimate (BFGS) of the f-process
+                       d+1)       evidence a warm start carries over (``search="carried"``); a
+                                  zero matrix: none
+``h_curvature``        (m, d+2,   the same for the h-process evidence
+                       d+2)
 =====================  =========  ===============================================================
 
 Pickling still works (checkpoints written before the state existed are pickles), but nothing
@@ -103,21 +109,25 @@ Only numpy and scipy (through ``hetpg.kernels``) are used; no global state is ch
 threads included).
 """
 
+import dataclasses
 import numbers
 import warnings
 
 import numpy as np
 
-from hetpg.kernels import DEFAULT_JITTER, DEFAULT_MAX_JITTER, OPTIMIZERS, Evidence, Posterior
+from hetpg.kernels import (DEFAULT_JITTER, DEFAULT_MAX_JITTER, OPTIMIZERS, Evidence, Posterior,
+                           Stopping)
 
-__all__ = ["GP", "HeteroscedasticGP", "ConvergenceWarning", "from_state", "STATE_FORMAT",
-           "STATE_VERSION"]
+__all__ = ["GP", "HeteroscedasticGP", "ConvergenceWarning", "from_state", "SEARCHES",
+           "STATE_FORMAT", "STATE_VERSION"]
 
 STATE_FORMAT = "hetpg.gp"
 """The ``format`` entry of every ``state()``."""
 
-STATE_VERSION = 1
-"""The layout version of ``state()`` (module docstring); bumped whenever the layout changes."""
+STATE_VERSION = 2
+"""The layout version of ``state()`` (module docstring); bumped whenever the layout changes.
+``from_state`` also reads version 1 (no ``search``, no curvatures: ``search="carried"``, none
+carried)."""
 
 MAX_ABS_VALUE = 1e150
 """Largest |value| of training X and Y: their standardisation (a sum of squares) stays finite."""
@@ -146,6 +156,26 @@ NOISE_VARIANCE_FLOOR = 1e-8
 
 H_OPTIMIZE = ("first", "every")
 """The values of ``HeteroscedasticGP(h_optimize=...)``."""
+
+SEARCHES = ("carried", "full")
+"""The values of ``HeteroscedasticGP(search=...)``: how the EM's maximisations are computed."""
+
+# How exactly search="carried" solves the EM's maximisations (see the class docstring); gains
+# are per data point. Tuned on the learner's refits (docs/notes/refit-speed.md).
+M_STEP = Stopping(rel_step_tol=0.1, gain_tol=1e-5, gain_floor=1e-8)
+"""An M step may stop when its next step is below 10 % of the distance it moved (or tol / 10,
+set per fit) and the gain it leaves below 1e-5 per point: a tighter M step only refines a point
+the next E step moves on from."""
+
+FINAL_GAIN_TOL = 1e-6
+"""Per point, the gain the last M step that max_iter allows may leave."""
+
+H_STEP = Stopping(rel_step_tol=0.1, gain_tol=1e-6, gain_floor=1e-9, start_gain_tol=1e-6,
+                  flat_gain=1e-9)
+"""The h-process maximisation: theta_h is held for a whole fit (h_optimize="first") and sets
+the EM's fixed point, and a direction flat in its evidence need not be flat in mu_h, so it is
+solved tighter than an M step (measured: a converged warm refit's evidence moved by 1e-3 per
+point with the M step's tolerances)."""
 
 _DEFAULT_START = {"log_length": 0.0, "log_signal": 0.0, "log_noise": 0.5 * np.log(0.1)}
 _OPTIMIZERS = OPTIMIZERS + (None,)
@@ -508,6 +538,19 @@ class HeteroscedasticGP(_Standardised):
         the new z with those hyperparameters (one Cholesky instead of an optimisation). With a
         warm start (``init``) the h hyperparameters are already near their optimum, which is
         how the policy learner refits after every update.
+    search : how the EM's maximisations (M steps, h-process) are computed; the model is the
+        same. "carried" (default): each maximisation of an output starts from the last one's
+        result and curvature (BFGS, carried across EM iterations and, through ``init``, across
+        fits) with a trust-region ascent, solved as exactly as the EM needs (to 10 % of the
+        distance it moved or tol / 10, fully in the last iteration max_iter allows); the E step
+        reuses the M step's factorisation and the h-process its factor. Cold starts and
+        curvatures that mislead fall back to L-BFGS-B. "full": a full L-BFGS-B maximisation
+        every time (3-4x slower on the learner's refits). On multimodal evidence surfaces
+        (noise-free outputs above all) the optimum reached depends on the search path, so the
+        two can differ there, in either direction. "carried" applies with optimizer
+        "L-BFGS-B" and h_optimize="first" (the learner's setting); otherwise the EM searches
+        "full". (With h_optimize="every" the carried M steps led the EM to other fixed points,
+        measured up to 0.03 nats per point lower on the bench data, so it is not used there.)
 
     Attributes (after fit)
     ----------------------
@@ -522,20 +565,26 @@ class HeteroscedasticGP(_Standardised):
     _STATE_CLASS = "HeteroscedasticGP"
     _STATE_SETTINGS = (("n_samples", "int"), ("tol", "number"), ("max_iter", "int"),
                        ("seed", "seed"), ("optimizer", "optimizer"), ("n_restarts", "int"),
-                       ("jitter", "number"), ("max_jitter", "number"), ("h_optimize", "str"))
+                       ("jitter", "number"), ("max_jitter", "number"), ("h_optimize", "str"),
+                       ("search", "str"))
     _STATE_ARRAYS = (("f_hyperparameters", ("m", "d+1"), "finite"),
                      ("h_hyperparameters", ("m", "d+2"), "finite"),
                      ("z", ("n", "m"), "finite"), ("z_mean", ("m",), "finite"),
                      ("z_std", ("m",), "positive"), ("n_iter_per_output", ("m",), "count"),
-                     ("delta_theta", ("m",), "nonnegative"))
+                     ("delta_theta", ("m",), "nonnegative"),
+                     ("f_curvature", ("m", "d+1", "d+1"), "finite"),
+                     ("h_curvature", ("m", "d+2", "d+2"), "finite"))
     _STATE_SCALARS = (("n_iter", "int"), ("converged", "bool"))
+    _STATE_V1_DEFAULTS = ("search", "f_curvature", "h_curvature")  # keys version 1 lacks
 
     def __init__(self, n_samples=100, tol=1e-4, max_iter=1000, seed=None, optimizer="L-BFGS-B",
                  n_restarts=0, jitter=DEFAULT_JITTER, max_jitter=DEFAULT_MAX_JITTER,
-                 h_optimize="every"):
+                 h_optimize="every", search="carried"):
         _check_settings(optimizer, n_restarts, jitter, max_jitter)
         if h_optimize not in H_OPTIMIZE:
             raise ValueError(f"h_optimize must be one of {H_OPTIMIZE}; got {h_optimize!r}")
+        if search not in SEARCHES:
+            raise ValueError(f"search must be one of {SEARCHES}; got {search!r}")
         if int(n_samples) != n_samples or n_samples < 1:
             raise ValueError(f"n_samples must be an integer >= 1; got {n_samples}")
         if not (np.isfinite(tol) and tol > 0):
@@ -543,6 +592,7 @@ class HeteroscedasticGP(_Standardised):
         if int(max_iter) != max_iter or max_iter < 1:
             raise ValueError(f"max_iter must be an integer >= 1; got {max_iter}")
         self.h_optimize = h_optimize
+        self.search = search
         self.n_samples = int(n_samples)
         self.tol = tol
         self.max_iter = int(max_iter)
@@ -565,6 +615,8 @@ class HeteroscedasticGP(_Standardised):
         n, m = self._X.shape[0], self.n_outputs_
         rng = np.random.default_rng(self.seed)
         theta_f, theta_h, noise = self._initial_state(init, rng)
+        f_curvature = self._carried_curvature(init, "_f_curvature", theta_f.shape[1])
+        h_curvature = self._carried_curvature(init, "_h_curvature", theta_h.shape[1])
         # Common random numbers: the base draws of Alg. 1 line 6, once per fit.
         base = rng.standard_normal((m, n, self.n_samples))
         self.z_ = np.empty((n, m))
@@ -572,18 +624,24 @@ class HeteroscedasticGP(_Standardised):
         self.delta_theta_ = np.full(m, np.inf)
         self._z_mean, self._z_std = np.zeros(m), np.ones(m)
         for j in range(m):
+            f_point = h_factor = None  # the last M step's point, the h-process' Posterior
             for t in range(1, self.max_iter + 1):
-                z = self._e_step(theta_f[j], noise[:, j], base[j], j)
-                theta_h[j], noise[:, j] = self._fit_h_process(
-                    theta_h[j], z, j, rng, optimise=(t == 1 or self.h_optimize == "every"))
-                new_theta_f = self._m_step(theta_f[j], noise[:, j], j, rng,
-                                           warm=(t == 1 and init is not None))
+                z = self._e_step(theta_f[j], noise[:, j], base[j], j, f_point)
+                optimise = t == 1 or self.h_optimize == "every"
+                theta_h[j], noise[:, j], h_factor, h_curvature[j] = self._fit_h_process(
+                    theta_h[j], z, j, rng, optimise, None if optimise else h_factor,
+                    h_curvature[j])
+                f_point, f_curvature[j] = self._m_step(
+                    theta_f[j], noise[:, j], j, rng, warm=(t == 1 and init is not None),
+                    curvature=f_curvature[j], last=(t == self.max_iter))
+                new_theta_f = f_point.theta if f_point is not None else theta_f[j].copy()
                 delta = np.linalg.norm(new_theta_f - theta_f[j])
                 theta_f[j] = new_theta_f
                 self.delta_theta_[j] = delta
                 self.n_iter_per_output_[j] = t
                 if delta < self.tol:  # Sec. 3.1 stopping rule
                     break
+        self._f_curvature, self._h_curvature = f_curvature, h_curvature
         self.n_iter_ = int(self.n_iter_per_output_.max())
         self.converged_ = bool(np.all(self.delta_theta_ < self.tol))
         self._theta_h = theta_h
@@ -624,44 +682,95 @@ class HeteroscedasticGP(_Standardised):
         noise = np.tile(np.exp(2.0 * theta_gp[:, d + 1]), (n, 1))
         return theta_gp[:, :d + 1].copy(), theta_h, noise
 
-    def _e_step(self, theta_f, noise, base, output):
+    def _e_step(self, theta_f, noise, base, output, point=None):
         """Alg. 1 lines 4-7 for one output: z (n,) from the Eq. 1 posterior at the training
-        inputs under theta_f: (d + 1,) and K_g diagonal noise: (n,); base: (n, M) N(0, 1) draws."""
+        inputs under theta_f: (d + 1,) and K_g diagonal noise: (n,); base: (n, M) N(0, 1) draws.
+
+        point: the last M step's hetpg.kernels.EvidencePoint, at theta_f with this noise (the
+        same K_f + K_g), whose alpha and inverse diagonal give the posterior without a new
+        factorisation; None: factorise.
+        """
         y = self._Y[:, output]
-        post = Posterior(self._X, y, theta_f, noise, self.jitter, self.max_jitter, output)
-        mean = post.training_mean(y, noise)
-        var = post.training_latent_variance(noise) + noise
+        if point is None:
+            post = Posterior(self._X, y, theta_f, noise, self.jitter, self.max_jitter, output)
+            mean = post.training_mean(y, noise)
+            var = post.training_latent_variance(noise) + noise
+        else:
+            # with Ky = K_f + G (G = noise + jitter): mu = K_f Ky^-1 y = y - G alpha and
+            # diag(K_f - K_f Ky^-1 K_f) = g - g^2 diag(Ky^-1), as Posterior computes them
+            g = noise + point.jitter
+            mean = y - g * point.alpha
+            var = np.maximum(g - g ** 2 * point.inv_diag, 0.0) + noise
         samples = mean[:, None] + np.sqrt(var)[:, None] * base
         return np.log(np.maximum(np.mean(0.5 * (y[:, None] - samples) ** 2, axis=1), Z_FLOOR))
 
-    def _fit_h_process(self, theta_h, z, output, rng, optimise):
-        """Fit the h-process of one output to z: (n,) (maximising its evidence from theta_h if
-        `optimise` and an optimizer is set) and return theta_h and K_g's new diagonal (n,)."""
+    def _fit_h_process(self, theta_h, z, output, rng, optimise, factor=None, curvature=None):
+        """Fit the h-process of one output to z: (n,), maximising its evidence from theta_h if
+        `optimise` and an optimizer is set, and condition it.
+
+        factor: a Posterior of this output's h-process at theta_h (its K_h + sigma_n^2 I does
+        not depend on z), re-conditioned on the new z with one solve; curvature: as for
+        _m_step. Returns theta_h, K_g's new diagonal (n,), the Posterior (for the next call's
+        factor) and the curvature to carry on.
+        """
         self.z_[:, output] = z
         z_mean, z_std = _standardiser(z[:, None])
+        self._z_mean[output], self._z_std[output] = z_mean[0], z_std[0]
         if optimise and self.optimizer is not None:
             z_s = (z - z_mean[0]) / z_std[0]
             evidence = Evidence(self._X, z_s, _bounds(self.n_features_in_, True,
                                                       LOG_H_NOISE_BOUNDS),
                                 learn_noise=True, jitter=self.jitter, max_jitter=self.max_jitter,
                                 output=output)
-            theta_h, _ = evidence.maximise(theta_h, method=self.optimizer, rng=rng)
-        self._z_mean[output], self._z_std[output] = z_mean[0], z_std[0]
-        return theta_h, self._condition_h_process(theta_h, output)[1]
+            if self._carries():
+                stopping = dataclasses.replace(H_STEP, step_tol=0.1 * self.tol)
+                point, curvature = evidence.ascend(theta_h, curvature, stopping=stopping,
+                                                   keep_factor=True)
+                theta_h, factor = point.theta, Posterior.from_point(point, self._X, z_s)
+            else:
+                theta_h, _ = evidence.maximise(theta_h, method=self.optimizer, rng=rng)
+                factor = None
+        factor, noise = self._condition_h_process(theta_h, output, factor)
+        return theta_h, noise, factor, curvature
 
-    def _m_step(self, theta_f, noise, output, rng, warm):
+    def _carries(self):
+        """Whether the EM's maximisations carry their curvature (search="carried", with
+        L-BFGS-B and h_optimize="first"; see the class docstring)."""
+        return (self.search == "carried" and self.optimizer == "L-BFGS-B"
+                and self.h_optimize == "first")
+
+    def _m_step(self, theta_f, noise, output, rng, warm, curvature=None, last=False):
         """Alg. 1 line 9 for one output: theta_f (d + 1,) maximising Eq. 6 with K_g = diag(noise).
 
         warm: the first M step of a warm-started fit, which starts from theta_f or the default
         start, whichever has the higher evidence (the old theta_f can misfit new data so badly
-        that the optimiser lands in a degenerate corner of the box).
+        that the optimiser lands in a degenerate corner of the box). curvature: the -Hessian
+        estimate the last M step of this output left (search="carried"); last: the last
+        iteration max_iter allows (solved tighter). Returns (point, curvature): the
+        hetpg.kernels.EvidencePoint reached (None without an optimizer) and the curvature to
+        carry on.
         """
         if self.optimizer is None:
-            return theta_f.copy()
+            return None, curvature
         extra = [_default_start(self.n_features_in_, False)] if warm else []
-        theta_f, _ = self._evidence(output, noise).maximise(
-            theta_f, method=self.optimizer, extra_starts=extra, rng=rng)
-        return theta_f
+        evidence = self._evidence(output, noise)
+        if self._carries():
+            stopping = dataclasses.replace(
+                M_STEP, step_tol=0.1 * self.tol,
+                gain_tol=FINAL_GAIN_TOL if last else M_STEP.gain_tol)
+            return evidence.ascend(theta_f, curvature, extra_starts=extra, stopping=stopping)
+        theta_f, _ = evidence.maximise(theta_f, method=self.optimizer, extra_starts=extra,
+                                       rng=rng)
+        point = evidence.point(theta_f, keep_factor=False)
+        point.gradient()
+        return point, curvature
+
+    def _carried_curvature(self, init, name, p):
+        """Per output, the (p, p) search curvature a warm start carries over (None: none)."""
+        carried = getattr(init, name, None) if isinstance(init, HeteroscedasticGP) else None
+        if not self._carries() or carried is None or len(carried) != self.n_outputs_:
+            return [None] * self.n_outputs_
+        return [c if c is not None and c.shape == (p, p) else None for c in carried]
 
     def _evidence(self, j, noise=None):
         """Eq. 6 of output j's f-process with K_g = diag(noise) (default: the fitted K_g)."""
@@ -670,18 +779,30 @@ class HeteroscedasticGP(_Standardised):
                         fixed_noise=self._train_noise[:, j] if noise is None else noise,
                         jitter=self.jitter, max_jitter=self.max_jitter, output=j)
 
-    def _condition_h_process(self, theta_h, output):
+    def _condition_h_process(self, theta_h, output, factor=None):
         """Eq. 4 h-process of one output on its standardised z_ (noise in K_h): its Posterior
-        and K_g's diagonal exp(mu_h(x_i)) at the training inputs, floored: (n,)."""
+        and K_g's diagonal exp(mu_h(x_i)) at the training inputs, floored: (n,).
+
+        factor: a Posterior at theta_h on other z (re-conditioned: one solve), or None."""
         d = self.n_features_in_
         z_s = (self.z_[:, output] - self._z_mean[output]) / self._z_std[output]
         noise_var = np.exp(2.0 * theta_h[d + 1])
-        post = Posterior(self._X, z_s, theta_h, noise_var, self.jitter, self.max_jitter, output)
+        if factor is None:
+            post = Posterior(self._X, z_s, theta_h, noise_var, self.jitter, self.max_jitter,
+                             output)
+        else:
+            post = factor.conditioned_on(z_s)
         mu_h = post.training_mean(z_s, noise_var) * self._z_std[output] + self._z_mean[output]
         return post, np.maximum(np.exp(mu_h), NOISE_VARIANCE_FLOOR)
 
     def _fitted_state(self):
+        def stacked(curvatures, p):  # a zero matrix (not positive definite) stands for none
+            return np.stack([np.zeros((p, p)) if c is None else c for c in curvatures])
+
+        d = self.n_features_in_
         return {"f_hyperparameters": self._theta_f, "h_hyperparameters": self._theta_h,
+                "f_curvature": stacked(self._f_curvature, d + 1),
+                "h_curvature": stacked(self._h_curvature, d + 2),
                 "z": self.z_, "z_mean": self._z_mean, "z_std": self._z_std,
                 "n_iter_per_output": self.n_iter_per_output_, "delta_theta": self.delta_theta_,
                 "n_iter": int(self.n_iter_), "converged": bool(self.converged_)}
@@ -698,6 +819,9 @@ class HeteroscedasticGP(_Standardised):
         self.z_, self._z_mean, self._z_std = values["z"], values["z_mean"], values["z_std"]
         self.n_iter_per_output_, self.delta_theta_ = counts, values["delta_theta"]
         self.n_iter_, self.converged_ = values["n_iter"], values["converged"]
+        self._f_curvature, self._h_curvature = (
+            [None if not np.any(c) else c for c in values[key]]
+            for key in ("f_curvature", "h_curvature"))
         self._theta_h = values["h_hyperparameters"]
         self.f_hyperparameters_ = values["f_hyperparameters"]  # conditions both processes
 
@@ -872,6 +996,23 @@ def _array_from_state(state, key, shape, kind, dims):
     return array
 
 
+def _upgraded_from_version_1(state, cls):
+    """A version 1 state with the keys version 2 added: a HeteroscedasticGP searches
+    "carried" and carries no curvature (zero matrices)."""
+    state = {key: state[key] for key in state.keys()}
+    if cls is HeteroscedasticGP:
+        for key in cls._STATE_V1_DEFAULTS:
+            if key in state:
+                raise ValueError(f"state of version 1 has the key {key!r} of version 2")
+        try:
+            m, p = np.shape(state["f_hyperparameters"])
+        except (KeyError, ValueError):
+            return state  # reported by the key checks that follow
+        state.update(search="carried", f_curvature=np.zeros((m, p, p)),
+                     h_curvature=np.zeros((m, p + 1, p + 1)))
+    return state
+
+
 def from_state(state):
     """The fitted GP or HeteroscedasticGP that ``state()`` described (module docstring).
 
@@ -892,13 +1033,15 @@ def from_state(state):
     header = [_plain(state[key]) for key in _STATE_HEADER]
     if header[0] != STATE_FORMAT:
         raise ValueError(f"state key 'format' is {header[0]!r}; expected {STATE_FORMAT!r}")
-    if isinstance(header[1], bool) or header[1] != STATE_VERSION:
-        raise ValueError(f"state key 'version' is {header[1]!r}; this hetpg reads version "
-                         f"{STATE_VERSION} only")
+    if isinstance(header[1], bool) or header[1] not in (1, STATE_VERSION):
+        raise ValueError(f"state key 'version' is {header[1]!r}; this hetpg reads versions "
+                         f"1 and {STATE_VERSION}")
     if not isinstance(header[2], str) or header[2] not in _STATE_CLASSES:
         raise ValueError(f"state key 'class' is {header[2]!r}; expected one of "
                          f"{sorted(_STATE_CLASSES)}")
     cls = _STATE_CLASSES[header[2]]
+    if header[1] == 1:
+        state = _upgraded_from_version_1(state, cls)
     arrays = _STATE_DATA_ARRAYS + cls._STATE_ARRAYS
     scalars = cls._STATE_SETTINGS + _STATE_DATA_SCALARS + cls._STATE_SCALARS
     keys = _STATE_HEADER + tuple(key for key, *_ in arrays) + tuple(key for key, _ in scalars)

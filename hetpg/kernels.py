@@ -14,7 +14,10 @@ theta the natural-log hyperparameters of one output,
   tried and theta.
 * ``Evidence``: Eq. 6, ``log p(y | X) = -n/2 log 2 pi - 1/2 log|K_f + K_g| - 1/2 y^T (K_f +
   K_g)^-1 y`` with ``K_g = sigma_n^2 I`` (learned) and/or a fixed diagonal, its analytic
-  gradient wrt theta, and its maximisation in a box (L-BFGS-B, or the paper's CG).
+  gradient wrt theta (``EvidencePoint``: the factor on construction, the gradient on demand),
+  its maximisation in a box (``maximise``: L-BFGS-B, or the paper's CG) and, for the EM's
+  repeated maximisations of one output, ``ascend``: a trust-region BFGS ascent that starts
+  from a curvature carried over from the last maximisation and stops as ``Stopping`` says.
 * ``Posterior``: the GP conditioned on (X, y): predictions (Eq. 1 without ``k_g``, Eq. 4) and
   the posterior at the training inputs themselves (the E step of Alg. 1).
 
@@ -25,10 +28,11 @@ import dataclasses
 
 import numpy as np
 from scipy import linalg, optimize
-from scipy.linalg import lapack
+from scipy.linalg import blas, lapack
 
-__all__ = ["DEFAULT_JITTER", "DEFAULT_MAX_JITTER", "OPTIMIZERS", "Evidence", "Posterior",
-           "cholesky", "cross_kernel", "gram", "inverse_weights"]
+__all__ = ["DEFAULT_JITTER", "DEFAULT_MAX_JITTER", "OPTIMIZERS", "Evidence", "EvidencePoint",
+           "Posterior", "Stopping", "cholesky", "cross_kernel", "gram", "inverse_lower",
+           "triangular_inverse"]
 
 LOG_2PI = np.log(2.0 * np.pi)
 
@@ -41,23 +45,50 @@ DEFAULT_MAX_JITTER = 1e-4
 OPTIMIZERS = ("L-BFGS-B", "CG")
 """The methods ``Evidence.maximise`` accepts."""
 
+TRTRI_LEAF = 64
+"""Block size up to which ``triangular_inverse`` hands over to LAPACK dtrtri."""
+
+# The trust-region BFGS ascent of Evidence.ascend (gains are in nats; "per point" ones are
+# multiplied by n). Tuned on the learner's refits (docs/notes/refit-speed.md).
+TRUST_RADIUS = 1.0
+"""Initial trust radius (log units)."""
+
+MAX_STEP = 4.0
+"""Largest trust radius (log units)."""
+
+TRIALS = 6
+"""Rejected trial steps in a row after which the ascent gives up (or hands over)."""
+
+STALL_GAIN = 1e-4
+"""Per point: an ascent whose trial steps keep failing with more predicted gain than this hands
+over to L-BFGS-B (a carried curvature that misleads); below it, the failures are the evidence's
+rounding noise near the optimum (a stop)."""
+
+PGTOL = 1e-5
+"""An ascent that has not moved stops only where the free gradient is below this (scipy's
+L-BFGS-B projected-gradient test), or its step below ``Stopping.step_tol``."""
+
+GAIN_FRACTION = 0.01
+"""An ascent that has moved stops when the gain it predicts is below this fraction of the gain
+it made (and below ``Stopping.gain_tol``): about 10 % of its distance on a quadratic."""
+
 
 def gram(X, log_length, log_signal):
     """Kernel matrix of X: (n, d) with itself, (n, n), with an exact zero self-distance.
 
     log_length: (d,), log_signal: scalar.
     """
+    # log k(x_i, x_j) = (log sigma_f^2 - |s_i|^2 / 2) + (same for j) + s_i . s_j, s = x / l:
+    # one GEMM and three passes over (n, n). Rounding can make a squared distance slightly
+    # negative (k above sigma_f^2 by ~1e-16 relative), which is harmless; the diagonal is set.
     Xs = X * np.exp(-log_length)
-    sq_norms = np.einsum("ij,ij->i", Xs, Xs)
-    quad = Xs @ Xs.T
-    quad *= -2.0
-    quad += sq_norms[:, None]
-    quad += sq_norms[None, :]
-    np.maximum(quad, 0.0, out=quad)
-    np.fill_diagonal(quad, 0.0)
-    quad *= -0.5
-    quad += 2.0 * log_signal
-    return np.exp(quad, out=quad)
+    half = log_signal - 0.5 * np.einsum("ij,ij->i", Xs, Xs)
+    K = Xs @ Xs.T
+    K += half[:, None]
+    K += half[None, :]
+    np.exp(K, out=K)
+    np.fill_diagonal(K, np.exp(2.0 * log_signal))
+    return K
 
 
 def cross_kernel(A, B, log_length, log_signal):
@@ -69,17 +100,20 @@ def cross_kernel(A, B, log_length, log_signal):
     return np.exp(2.0 * log_signal - 0.5 * sq)
 
 
-def cholesky(K, jitter, max_jitter, output, theta):
-    """Lower Cholesky factor of K + jitter I, K: (n, n), with escalating jitter.
+def cholesky(K, jitter, max_jitter, output, theta, diagonal=()):
+    """Lower Cholesky factor of K + sum(diagonal) I + jitter I, K: (n, n), with escalating jitter.
 
-    Returns (L, jitter_used). Raises numpy.linalg.LinAlgError naming `output`, the jitters tried
-    and `theta` (the hyperparameters that built K).
+    diagonal: scalars or (n,) arrays added to the diagonal in turn (K itself is not modified:
+    one copy per attempt). Returns (L, jitter_used). Raises numpy.linalg.LinAlgError naming
+    `output`, the jitters tried and `theta` (the hyperparameters that built K).
     """
     tried = []
     level = jitter
     diag = np.arange(K.shape[0])
     while True:
         Kj = K.copy()
+        for extra in diagonal:
+            Kj[diag, diag] += extra
         Kj[diag, diag] += level
         L, info = lapack.dpotrf(Kj, lower=1, clean=1, overwrite_a=1)
         tried.append(level)
@@ -97,18 +131,127 @@ def cholesky(K, jitter, max_jitter, output, theta):
         level = next_level
 
 
-def inverse_weights(L):
-    """P with sum(P * M) = tr(K^-1 M) for every symmetric M, where K = L L^T: (n, n).
+def triangular_inverse(L, leaf=TRTRI_LEAF):
+    """Inverse of the lower triangular L: (n, n) (upper triangle zero), as a new array.
 
-    P is twice the lower triangle of K^-1 (LAPACK dpotri on the factor, whose upper triangle
-    dpotrf left zeroed) with the diagonal counted once; this avoids symmetrising K^-1.
+    Recursive halving, inv([[A, 0], [B, C]]) = [[A^-1, 0], [-C^-1 B A^-1, C^-1]]: two
+    triangular matrix products (BLAS dtrmm) per level and LAPACK dtrtri on blocks up to `leaf`.
+    dtrtri's arithmetic in larger BLAS-3 calls: 1.8x faster than OpenBLAS dtrtri at n = 400
+    and 800 on one thread (docs/notes/refit-speed.md).
     """
-    P, info = lapack.dpotri(L, lower=1, overwrite_c=1)
+    n = L.shape[0]
+    if n <= leaf:
+        inverse, info = lapack.dtrtri(L, lower=1)
+        if info != 0:
+            raise np.linalg.LinAlgError(f"dtrtri failed with info={info}")
+        return inverse
+    h = n // 2
+    inverse = np.zeros_like(L)
+    inverse[:h, :h] = triangular_inverse(L[:h, :h], leaf)
+    inverse[h:, h:] = triangular_inverse(L[h:, h:], leaf)
+    block = blas.dtrmm(1.0, inverse[:h, :h], L[h:, :h], side=1, lower=1)  # B A^-1
+    inverse[h:, :h] = blas.dtrmm(-1.0, inverse[h:, h:], block, side=0, lower=1)
+    return inverse
+
+
+def inverse_lower(L):
+    """Lower triangle of (L L^T)^-1 with the upper triangle zero: (n, n), L lower triangular.
+
+    What LAPACK dpotri returns, computed as L^-T L^-1 with ``triangular_inverse`` and dlauum
+    (1.2-1.6x faster than dpotri, equal to rounding).
+    """
+    P, info = lapack.dlauum(triangular_inverse(L), lower=1, overwrite_c=1)
     if info != 0:
-        raise np.linalg.LinAlgError(f"dpotri failed with info={info}")
-    P *= 2.0
-    P[np.diag_indices_from(P)] *= 0.5
+        raise np.linalg.LinAlgError(f"dlauum failed with info={info}")
     return P
+
+
+@dataclasses.dataclass(frozen=True)
+class Stopping:
+    """When ``Evidence.ascend`` stops. Gains are per data point (``ascend`` multiplies them by n).
+
+    An ascent that has moved stops when the gain its quadratic model still predicts is below
+    ``gain_floor`` (a crawl along a plateau), or below ``gain_tol`` and either below
+    ``GAIN_FRACTION`` of the gain it made or with a quasi-Newton step below
+    ``max(step_tol, rel_step_tol * distance moved)`` (directions flatter than ``flat_gain``
+    over a unit step are not counted in that step, only their gain). Before its first step it
+    stops only at an optimum: a free gradient below ``PGTOL``, a step below ``step_tol`` or a
+    gain below ``start_gain_tol``. ``max_steps`` caps the accepted and rejected steps.
+    """
+
+    step_tol: float = 1e-5
+    rel_step_tol: float = 0.0
+    gain_tol: float = np.inf
+    gain_floor: float = 0.0
+    start_gain_tol: float = 0.0
+    flat_gain: float = 1e-6
+    max_steps: int = 200
+
+
+class EvidencePoint:
+    """Eq. 6 of an ``Evidence`` at one theta: factor, alpha and value on construction, the
+    gradient on demand (``gradient()``, computed once).
+
+    A search pays one factorisation per rejected trial point and the inverse only where it
+    accepts. Attributes: theta; lml; L, the lower factor of K_f + K_g + jitter I (released by
+    ``gradient()`` unless keep_factor); jitter, the jitter that factorised; alpha = (K_f + K_g
+    + jitter I)^-1 y: (n,); inv_diag, diag((K_f + K_g + jitter I)^-1): (n,), set by
+    ``gradient()`` (with alpha, what the E step of Alg. 1 needs). Raises the named
+    numpy.linalg.LinAlgError of ``cholesky`` where K cannot be factorised.
+    """
+
+    def __init__(self, evidence, theta, keep_factor=True):
+        X, y = evidence.X, evidence.y
+        n, d = X.shape
+        self.theta = theta
+        self._evidence, self._keep_factor = evidence, keep_factor
+        K = gram(X, theta[:d], theta[d])
+        diagonal = []
+        if evidence.learn_noise:
+            self._noise_var = np.exp(2.0 * theta[d + 1])
+            diagonal.append(self._noise_var)
+        if evidence.fixed_noise is not None:
+            diagonal.append(evidence.fixed_noise)
+        self.L, self.jitter = cholesky(K, evidence.jitter, evidence.max_jitter, evidence.output,
+                                       theta, diagonal)
+        self.alpha = linalg.cho_solve((self.L, True), y, check_finite=False)
+        # Eq. 6: -N/2 log 2 pi - 1/2 log|K_f + K_g| - 1/2 y^T (K_f + K_g)^-1 y
+        self.lml = -0.5 * y @ self.alpha - np.log(np.diag(self.L)).sum() - 0.5 * n * LOG_2PI
+        self._K = K
+        self._grad = None
+        self.inv_diag = None
+
+    def gradient(self):
+        """d lml / d theta: theta's shape."""
+        if self._grad is not None:
+            return self._grad
+        X, theta, alpha, K = self._evidence.X, self.theta, self.alpha, self._K
+        n, d = X.shape
+        # d lml / d theta_k = 1/2 tr(W dK/dtheta_k), W = alpha alpha^T - Ky^-1, and
+        # dK/dlog l_k = K * D_k / l_k^2 with D_k[i, j] = (x_ik - x_jk)^2, dK/dlog sigma_f = 2 K.
+        # For symmetric WK = W * K, sum(WK * D_k) = sum_i x_ik^2 (r_i + c_i) - 2 x_k^T WK x_k
+        # (r, c: row and column sums), so WK enters through its sums, its products with X and
+        # its total. WK = A - S with A = alpha alpha^T * K, whose sums are K @ [alpha,
+        # alpha * X], and S = Ky^-1 * K, built from the lower triangle of Ky^-1 only.
+        KB = K @ np.column_stack([alpha, alpha[:, None] * X])
+        P = inverse_lower(self.L)
+        if not self._keep_factor:
+            self.L = None
+        self.inv_diag = np.diag(P).copy()
+        S = np.multiply(P, K, out=P)  # lower triangle of S (the upper one of P is zero)
+        self._K = None
+        s_diag = np.diag(S).copy()
+        SB = S @ np.column_stack([np.ones(n), X])  # row sums and S X of the lower triangle
+        rows_cols = 2.0 * alpha * KB[:, 0] - 2.0 * (SB[:, 0] + S.sum(axis=0) - s_diag)
+        quad = (np.einsum("ik,ik->k", alpha[:, None] * X, KB[:, 1:])
+                - 2.0 * np.einsum("ik,ik->k", X, SB[:, 1:]) + s_diag @ X ** 2)
+        grad = np.empty_like(theta)
+        grad[:d] = 0.5 * ((X ** 2).T @ rows_cols - 2.0 * quad) * np.exp(-2.0 * theta[:d])
+        grad[d] = alpha @ KB[:, 0] - (2.0 * SB[:, 0].sum() - s_diag.sum())
+        if self._evidence.learn_noise:  # dK/dlog sigma_n = 2 sigma_n^2 I
+            grad[d + 1] = self._noise_var * (alpha @ alpha - self.inv_diag.sum())
+        self._grad = grad
+        return grad
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -130,45 +273,18 @@ class Evidence:
     max_jitter: float = DEFAULT_MAX_JITTER
     output: int = 0
 
+    def point(self, theta, keep_factor=True):
+        """The ``EvidencePoint`` at theta (one Cholesky factorisation)."""
+        return EvidencePoint(self, theta, keep_factor)
+
     def value_and_grad(self, theta, eval_gradient=True):
         """Eq. 6 at theta and its gradient wrt theta (None without eval_gradient).
 
         One Cholesky factorisation per call; raises numpy.linalg.LinAlgError where K cannot be
         factorised (see ``cholesky``).
         """
-        X, y = self.X, self.y
-        n, d = X.shape
-        log_length, log_signal = theta[:d], theta[d]
-        K = gram(X, log_length, log_signal)
-        Ky = K.copy()
-        diag = np.arange(n)
-        if self.learn_noise:
-            noise_var = np.exp(2.0 * theta[d + 1])
-            Ky[diag, diag] += noise_var
-        if self.fixed_noise is not None:
-            Ky[diag, diag] += self.fixed_noise
-        L, _ = cholesky(Ky, self.jitter, self.max_jitter, self.output, theta)
-        alpha = linalg.cho_solve((L, True), y, check_finite=False)
-        # Eq. 6: -N/2 log 2 pi - 1/2 log|K_f + K_g| - 1/2 y^T (K_f + K_g)^-1 y
-        lml = -0.5 * y @ alpha - np.log(np.diag(L)).sum() - 0.5 * n * LOG_2PI
-        if not eval_gradient:
-            return lml, None
-        # d lml / d theta_k = 1/2 tr((alpha alpha^T - K^-1) dK/dtheta_k) = 1/2 sum(W * dK/dtheta_k)
-        # with W = alpha alpha^T - P (P from dpotri, see inverse_weights): valid for symmetric dK.
-        W = inverse_weights(L)
-        W *= -1.0
-        W += np.outer(alpha, alpha)
-        WK = np.multiply(W, K, out=K)
-        grad = np.empty_like(theta)
-        # dK/dlog l_k = K * D_k / l_k^2 with D_k[i, j] = (x_ik - x_jk)^2; for symmetric WK,
-        # sum(WK * D_k) = sum_i (x_ik^2 (r_i + c_i)) - 2 x_k^T WK x_k (r, c: row and column sums)
-        rows_cols = WK.sum(axis=1) + WK.sum(axis=0)
-        quad = np.einsum("ik,ik->k", X, WK @ X)
-        grad[:d] = 0.5 * ((X ** 2).T @ rows_cols - 2.0 * quad) * np.exp(-2.0 * log_length)
-        grad[d] = WK.sum()  # dK/dlog sigma_f = 2 K
-        if self.learn_noise:
-            grad[d + 1] = noise_var * np.trace(W)  # dK/dlog sigma_n = 2 sigma_n^2 I
-        return lml, grad
+        point = EvidencePoint(self, theta, keep_factor=False)
+        return point.lml, (point.gradient() if eval_gradient else None)
 
     def maximise(self, start, method="L-BFGS-B", extra_starts=(), n_restarts=0, rng=None):
         """Maximise Eq. 6 within ``bounds``; returns the best (theta, lml) found.
@@ -239,6 +355,166 @@ class Evidence:
         return best_theta, best_lml
 
 
+    def ascend(self, start, curvature=None, extra_starts=(), stopping=Stopping(),
+               keep_factor=False):
+        """Maximise Eq. 6 in the box from a carried curvature, as exactly as `stopping` asks.
+
+        For the EM's repeated maximisations of one output, whose optimum moves a little from
+        one to the next: starts from the best (one factorisation each) of `start` and
+        `extra_starts`; with `curvature` (p, p), an approximation of the -Hessian left by the
+        last maximisation of this output (or None), runs a projected trust-region BFGS ascent
+        from it, where a Newton step or two reach a nearby optimum. Without a curvature (a cold
+        start), or when the ascent stalls with much gain predicted (a curvature that misleads),
+        runs L-BFGS-B as ``maximise`` does and keeps its final curvature estimate.
+        Returns (point, curvature): the ``EvidencePoint`` reached, its gradient computed (so
+        its alpha and inv_diag serve the E step; keep_factor keeps its factor L too), and the
+        curvature to carry on (None if L-BFGS-B left none that is positive definite).
+        """
+        lo, hi = np.array(self.bounds, dtype=float).T
+        n = len(self.y)
+
+        def evaluate(theta):
+            try:
+                return EvidencePoint(self, theta, keep_factor)
+            except np.linalg.LinAlgError:
+                return None  # rejected like an infinitely bad point (see maximise)
+
+        candidates = [np.clip(start, lo, hi)] + [np.clip(s, lo, hi) for s in extra_starts]
+        points = [evaluate(c) for c in candidates]
+        values = [-np.inf if p is None else p.lml for p in points]
+        point = points[int(np.argmax(values))]
+        if point is None:  # nothing could be factorised: raise the named LinAlgError
+            EvidencePoint(self, candidates[0])
+        if curvature is not None and curvature.shape == (len(lo), len(lo)):
+            point, curvature, stalled = _bfgs_ascent(point, evaluate, lo, hi, curvature,
+                                                     stopping, n)
+            if not stalled:
+                return point, curvature
+        # No curvature to carry, or the ascent stalled far from an optimum: L-BFGS-B from
+        # there. (Stopping it early and polishing with the ascent was tried: its end point then
+        # differs and later fits land in other optima, measured worse on the noisy outputs.)
+        return _lbfgsb(point, evaluate, self.bounds)
+
+
+def _lbfgsb(point, evaluate, bounds):
+    """L-BFGS-B from `point` as ``Evidence.maximise`` runs it; returns (final point, gradient
+    computed; the inverse of L-BFGS-B's last inverse-Hessian estimate, or None)."""
+    last = {"point": point}
+
+    def objective(theta):
+        p = last["point"]
+        if p is None or not np.array_equal(p.theta, theta):
+            p = evaluate(np.array(theta))
+            last["point"] = p
+        if p is None:
+            return np.inf, np.zeros_like(theta)
+        return -p.lml, -p.gradient()
+
+    result = optimize.minimize(objective, point.theta, jac=True, method="L-BFGS-B",
+                               bounds=bounds, options={"maxiter": 1000})
+    final = last["point"]
+    if final is None or not np.array_equal(final.theta, result.x):
+        final = evaluate(np.array(result.x))
+        if final is None:
+            final = point
+    final.gradient()
+    try:
+        inverse = result.hess_inv.todense()
+        curvature = np.linalg.inv(0.5 * (inverse + inverse.T))
+        curvature = 0.5 * (curvature + curvature.T)
+        np.linalg.cholesky(curvature)
+    except (AttributeError, np.linalg.LinAlgError):
+        curvature = None
+    return final, curvature
+
+
+def _trust_region_step(w, V, g, radius):
+    """argmax g.s - s.H.s / 2 subject to ||s|| <= radius; H = V diag(w) V^T, w > 0."""
+    c = V.T @ g
+    mu = 0.0  # Newton's method on 1 / ||s(mu)|| - 1 / radius (the secular equation)
+    for _ in range(50):
+        s = c / (w + mu)
+        norm = np.linalg.norm(s)
+        if norm <= radius * (1 + 1e-3) and (mu == 0.0 or norm >= radius * (1 - 1e-3)):
+            break
+        mu = max(mu + (norm / radius - 1.0) * norm ** 2 / np.sum(c ** 2 / (w + mu) ** 3), 0.0)
+    return V @ (c / (w + mu))
+
+
+def _bfgs_ascent(point, evaluate, lo, hi, curvature, stopping, n):
+    """Projected trust-region BFGS ascent on the box [lo, hi] from `point` with the -Hessian
+    approximation `curvature` (see ``Evidence.ascend``; `stopping` per point, n points).
+
+    The trust region (radius TRUST_RADIUS at first, at most MAX_STEP) keeps the steps short
+    along directions the curvature knows little about (a length scale on a plateau); a
+    rejected trial costs one factorisation, no inverse. Powell's damping keeps the BFGS update
+    positive definite. Returns (final point, updated curvature, stalled): stalled when TRIALS
+    trials in a row were rejected while the predicted gain exceeded STALL_GAIN (a failure at a
+    smaller gain is the evidence's rounding noise near the optimum: a stop).
+    """
+    first, H = point, curvature.copy()
+    gain_tol, gain_floor = stopping.gain_tol * n, stopping.gain_floor * n
+    start_gain_tol, flat_gain = stopping.start_gain_tol * n, stopping.flat_gain * n
+    g = point.gradient()
+    radius, rejected = TRUST_RADIUS, 0
+    for _ in range(stopping.max_steps):
+        x = point.theta
+        free = ~(((x <= lo) & (g < 0)) | ((x >= hi) & (g > 0)))
+        if not free.any():
+            break
+        w, V = np.linalg.eigh(H[np.ix_(free, free)])
+        if not w[0] > 1e-12 * abs(w[-1]):  # lost definiteness: restart from a scaled identity
+            H = np.eye(len(x)) * max(np.linalg.norm(g), 1e-8)
+            w, V = np.linalg.eigh(H[np.ix_(free, free)])
+        c = V.T @ g[free]
+        gains = 0.5 * c ** 2 / w
+        # Plateaus (curvature below 2 flat_gain: less than flat_gain of evidence over a unit
+        # step, e.g. the length scale of an irrelevant input) are not crawled along: their gain
+        # must be small, their step length does not count.
+        flat = w < 2.0 * flat_gain
+        size = np.linalg.norm((c / w)[~flat])
+        gain, flat_ok = gains.sum(), gains[flat].sum() <= flat_gain
+        if point is first:  # no step taken: stop only at an optimum (L-BFGS-B's pgtol)
+            if (np.abs(g[free]).max() <= PGTOL or (size <= stopping.step_tol and flat_ok)
+                    or gain <= start_gain_tol):
+                break
+        elif (gain <= gain_floor
+              or (gain <= gain_tol and gain <= GAIN_FRACTION * (point.lml - first.lml))
+              or (gain <= gain_tol and flat_ok
+                  and size <= max(stopping.step_tol,
+                                  stopping.rel_step_tol * np.linalg.norm(x - first.theta)))):
+            break
+        step = np.zeros_like(x)
+        step[free] = V @ (c / w) if np.linalg.norm(c / w) <= radius else \
+            _trust_region_step(w, V, g[free], radius)
+        s = np.clip(x + step, lo, hi) - x
+        predicted = g @ s - 0.5 * s @ H @ s
+        trial = evaluate(x + s) if predicted > 0 else None
+        ratio = -np.inf if trial is None else (trial.lml - point.lml) / predicted
+        if ratio < 0.25:
+            radius = 0.25 * np.linalg.norm(s)
+        elif ratio > 0.75 and np.linalg.norm(s) > 0.99 * radius:
+            radius = min(2.0 * radius, MAX_STEP)
+        if not ratio > 1e-4:
+            rejected += 1
+            if rejected >= TRIALS or radius < 1e-10:
+                return point, H, gain > STALL_GAIN * n
+            continue
+        rejected = 0
+        g_new = trial.gradient()
+        v = g - g_new  # change of the gradient of -lml
+        Hs = H @ s
+        sHs, sv = s @ Hs, s @ v
+        if sHs > 0:
+            if sv < 0.2 * sHs:  # Powell's damping keeps H positive definite
+                w = 0.8 * sHs / (sHs - sv)
+                v = w * v + (1.0 - w) * Hs
+                sv = s @ v
+            H = H - np.outer(Hs, Hs) / sHs + np.outer(v, v) / sv
+        point, g = trial, g_new
+    return point, H, False
+
+
 class Posterior:
     """The GP conditioned on (X, y) with diagonal noise: Cholesky factor and weights.
 
@@ -258,6 +534,29 @@ class Posterior:
         self.alpha = linalg.cho_solve((self.L, True), y, check_finite=False)
         self.log_length, self.log_signal, self.theta = log_length, log_signal, theta
         self._L_inv = None
+
+    @classmethod
+    def from_point(cls, point, X, y):
+        """The Posterior of an ``EvidencePoint`` that kept its factor (no new factorisation).
+
+        X, y: those of the point's Evidence; the Posterior's noise is the Evidence's K_g.
+        """
+        if point.L is None:
+            raise ValueError("the EvidencePoint released its factor: build it with keep_factor")
+        post = cls.__new__(cls)
+        d = X.shape[1]
+        post.L, post.jitter, post.alpha = point.L, point.jitter, point.alpha
+        post.log_length, post.log_signal, post.theta = point.theta[:d], point.theta[d], point.theta
+        post._L_inv = None
+        return post
+
+    def conditioned_on(self, y):
+        """The same GP (inputs, theta, noise: the same factor) conditioned on other targets y:
+        (n,), with one triangular solve."""
+        post = type(self).__new__(type(self))
+        post.__dict__.update(self.__dict__)
+        post.alpha = linalg.cho_solve((self.L, True), y, check_finite=False)
+        return post
 
     def __getstate__(self):
         # L^-1 is a cache, rebuilt on the next predict: pickled models stay a third smaller.
@@ -288,8 +587,6 @@ class Posterior:
         diag(K_f - K_f (K_f + G)^-1 K_f) = g - g^2 diag((K_f + G)^-1), g = noise + jitter.
         """
         g = noise + self.jitter
-        L_inv, info = lapack.dtrtri(self.L, lower=1)
-        if info != 0:
-            raise np.linalg.LinAlgError(f"dtrtri failed with info={info}")
+        L_inv = triangular_inverse(self.L)
         inv_diag = np.einsum("ij,ij->j", L_inv, L_inv)
         return np.maximum(g - g ** 2 * inv_diag, 0.0)

@@ -31,7 +31,7 @@ import numpy as np
 from hetpg import checks
 from hetpg import domains as domains_lib
 from hetpg.data import TARGETS, Transitions, collect, next_state_from_target
-from hetpg.gp import GP, H_OPTIMIZE, ConvergenceWarning, HeteroscedasticGP
+from hetpg.gp import GP, H_OPTIMIZE, SEARCHES, ConvergenceWarning, HeteroscedasticGP
 from hetpg.rollout import MODES, check_mode, rollout_returns
 
 MODELS = ("het", "gp")
@@ -171,6 +171,10 @@ class Config:
         "EM iterations per update (each fit is warm-started from the previous update's)")
     h_optimize: str = _setting("first", _one_of(H_OPTIMIZE),
                                "re-maximise the h-process evidence in the first or every E step")
+    search: str = _setting("carried", _one_of(SEARCHES),
+                           "how the EM's maximisations are computed: carried (a trust-region "
+                           "ascent from the last one's curvature, 3-4x faster) or full "
+                           "(L-BFGS-B every time)")
     heldout_episodes: int = _setting(1, checks.positive_int,
                                      "true-environment evaluation episodes per update")
 
@@ -281,7 +285,8 @@ class Trainer:
         if self.config.model == "het":
             model = HeteroscedasticGP(n_samples=self.config.n_samples, tol=self.config.tol,
                                       max_iter=self.config.max_iter, seed=seed,
-                                      h_optimize=self.config.h_optimize)
+                                      h_optimize=self.config.h_optimize,
+                                      search=self.config.search)
         else:
             model = GP(seed=seed)
         with warnings.catch_warnings():

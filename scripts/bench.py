@@ -82,33 +82,90 @@ def bench_gp(args):
            ["n", "ours s", "sklearn s", "speedup", "ours lml", "sklearn lml", "lml diff"], rows)
 
 
+def _lapack_unit(n, repeats=9):
+    """Median seconds of one dpotrf + dpotrs + dpotri of an SPD n x n matrix, the core of one
+    exact evidence-and-gradient evaluation: the unit fits are reported in ("u")."""
+    from scipy.linalg import lapack
+
+    rng = np.random.default_rng(0)
+    A = rng.standard_normal((n, 6))
+    K = np.exp(-0.5 * ((A[:, None, :] - A[None, :, :]) ** 2).sum(-1)) + 1e-2 * np.eye(n)
+    y = rng.standard_normal(n)
+
+    def unit():
+        L, _ = lapack.dpotrf(K, lower=1, clean=1)
+        lapack.dpotrs(L, y, lower=1)
+        lapack.dpotri(L, lower=1)
+
+    return float(np.median([_timed(unit)[1] for _ in range(repeats)]))
+
+
+@contextlib.contextmanager
+def _counting_evidence():
+    """Counts hetpg.kernels.EvidencePoint factorisations and gradients while active: yields a
+    dict {"factorisations": int, "gradients": int} (value_and_grad counts too)."""
+    from hetpg import kernels
+
+    counts = {"factorisations": 0, "gradients": 0}
+    cls = kernels.EvidencePoint
+    init, gradient = cls.__init__, cls.gradient
+
+    def counted_init(point, *args, **kwargs):
+        counts["factorisations"] += 1
+        init(point, *args, **kwargs)
+
+    def counted_gradient(point):
+        if point._grad is None:
+            counts["gradients"] += 1
+        return gradient(point)
+
+    cls.__init__, cls.gradient = counted_init, counted_gradient
+    try:
+        yield counts
+    finally:
+        cls.__init__, cls.gradient = init, gradient
+
+
 def bench_hetgp(args):
     """HeteroscedasticGP, 4 outputs: cold fit, then warm refit on a new draw of the same size.
 
-    Both E-step settings: h_optimize="every" (theta_h re-maximised in every E step) and "first"
-    (only in a fit's first E step; the learner's setting).
+    Both searches (search="carried", the default, and "full", a full L-BFGS-B every
+    maximisation, the reference) and both E-step settings (h_optimize="first", the learner's,
+    and "every"). Fits in LAPACK units (u, see _lapack_unit, measured in this run), with the
+    EM iterations and the evidence gradients per output that explain them.
     """
     rows = []
     for n in ([100, 200] if args.quick else [200, 400, 800]):
         rng = np.random.default_rng(n)
         X, Y = _synthetic(rng, n)
         X2, Y2 = _synthetic(rng, n)
-        _, t_gp = _timed(lambda: GP().fit(X2, Y2))
+        unit = _lapack_unit(n)
+        m = Y.shape[1]
         for mode in ("first", "every"):
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore", ConvergenceWarning)
-                cold, t_cold = _timed(lambda: HeteroscedasticGP(
-                    seed=0, max_iter=args.het_max_iter, h_optimize=mode).fit(X, Y))
-                warm, t_warm = _timed(lambda: HeteroscedasticGP(
-                    seed=1, max_iter=args.het_max_iter, h_optimize=mode).fit(X2, Y2, init=cold))
-            em_steps = int(warm.n_iter_per_output_.sum())  # M steps summed over outputs
-            rows.append([str(n), mode, t_gp, t_cold, str(cold.n_iter_), t_warm,
-                         str(warm.n_iter_), str(warm.converged_), t_warm / em_steps,
-                         t_warm / t_gp, float(np.sum(warm.log_marginal_likelihood()))])
-    _table(f"HeteroscedasticGP (d=5, m=4, tol=1e-4, max_iter={args.het_max_iter}): goal warm "
-           "refit of n=800 < 2 s; reference = GP fit",
-           ["n", "h_optimize", "GP s", "cold s", "cold EM it", "warm s", "warm EM it",
-            "converged", "s/EM step/output", "warm/GP", "warm lml sum"], rows)
+            reference = None
+            for search in ("full", "carried"):
+                with warnings.catch_warnings(), _counting_evidence() as counts:
+                    warnings.simplefilter("ignore", ConvergenceWarning)
+                    cold, t_cold = _timed(lambda: HeteroscedasticGP(
+                        seed=0, max_iter=args.het_max_iter, h_optimize=mode,
+                        search=search).fit(X, Y))
+                    counts["gradients"] = 0
+                    warm, t_warm = _timed(lambda: HeteroscedasticGP(
+                        seed=1, max_iter=args.het_max_iter, h_optimize=mode,
+                        search=search).fit(X2, Y2, init=cold))
+                lml = float(np.sum(warm.log_marginal_likelihood())) / n
+                reference = reference or (t_cold, t_warm, lml)
+                rows.append([str(n), mode, search, t_cold, t_cold / unit,
+                             reference[0] / t_cold, t_warm, t_warm / unit,
+                             reference[1] / t_warm, str(int(warm.n_iter_per_output_.sum())),
+                             counts["gradients"] / m, str(warm.converged_), lml,
+                             lml - reference[2]])
+    _table(f"HeteroscedasticGP (d=5, m=4, tol=1e-4, max_iter={args.het_max_iter}): cold fit "
+           "and warm refit; u = LAPACK units (dpotrf+dpotrs+dpotri of the same n, this run); "
+           "speedup and lml/pt diff against search=full",
+           ["n", "h_optimize", "search", "cold s", "cold u", "cold speedup", "warm s",
+            "warm u", "warm speedup", "warm EM it (sum)", "warm grads/output", "converged",
+            "warm lml/pt", "lml/pt diff"], rows)
 
 
 def bench_predict(args):
@@ -221,29 +278,48 @@ def bench_rollout(args):
            ["domain", "mode", "policies", "T", "batched s", "loop s", "speedup"], rows)
 
 
+# The refit-speed issue's goals for a warm heteroscedastic fit, (domain, N) -> seconds on this
+# machine (and LAPACK units where it gave them).
+_FIT_GOALS = {("usv", 10): (0.5, None), ("usv", 20): (1.5, 70), ("auv", 5): (3.0, None),
+              ("point", 20): (0.4, None)}
+
+
 def bench_update(args):
-    """One Alg. 2 update per domain, split into collection, model fit and gradient."""
+    """One Alg. 2 update per domain, split into collection, model fit and gradient.
+
+    The domain defaults with both models, and the refit goals' other N (het); the fit also in
+    LAPACK units (u) with its EM iterations and evidence gradients per output, beside the goal.
+    """
     from hetpg import domains
     from hetpg.pg import Config, Trainer
 
+    cases = [(name, model, None) for name in ("point", "usv", "auv") for model in ("het", "gp")]
+    if not args.quick:
+        cases += [("point", "het", 20), ("usv", "het", 20)]
     rows = []
-    for name in ("point", "usv", "auv"):
-        for model in ("het", "gp"):
-            trainer = Trainer(Config(domain=name, model=model, updates=3))
-            times = []
-            for _ in range(1 if args.quick else 3):  # later updates are warm-started
+    for name, model, trajectories in cases:
+        trainer = Trainer(Config(domain=name, model=model, updates=3, trajectories=trajectories))
+        times = []
+        for _ in range(1 if args.quick else 3):  # later updates are warm-started
+            with _counting_evidence() as counts:
                 row, _ = trainer.step()
-                times.append([row["collect_time"], row["fit_time"], row["gradient_time"],
-                              row["em_iterations"]])
-            collect_s, fit_s, grad_s, em = times[-1]
-            total = collect_s + fit_s + grad_s
-            rows.append([name, model, str(trainer.config.trajectories), str(row["n_train"]),
-                         collect_s, fit_s, str(int(em)), grad_s, total,
-                         total * domains.get(name).defaults.updates / 60.0])
-    _table("update: one Alg. 2 update (the last of 3, warm-started), seconds; default run min = "
-           "total x the domain's default U",
-           ["domain", "model", "N", "points", "collect", "fit", "EM it", "gradient", "total",
-            "default run min"], rows)
+            times.append([row["collect_time"], row["fit_time"], row["gradient_time"],
+                          row["em_iterations"], counts["gradients"]])
+        collect_s, fit_s, grad_s, em, grads = times[-1]
+        total = collect_s + fit_s + grad_s
+        n, m = int(row["n_train"]), len(trainer.domain.state_names)
+        units = fit_s / _lapack_unit(n)
+        goal_s, goal_u = _FIT_GOALS.get((name, trainer.config.trajectories), (None, None))
+        goal = "" if model == "gp" or goal_s is None else (
+            f"{goal_s:g} s" + ("" if goal_u is None else f", {goal_u} u"))
+        rows.append([name, model, str(trainer.config.trajectories), str(n), collect_s, fit_s,
+                     units, str(int(em)), grads / m, goal, grad_s, total,
+                     total * domains.get(name).defaults.updates / 60.0])
+    _table("update: one Alg. 2 update (the last of 3, warm-started), seconds; fit u = LAPACK "
+           "units (dpotrf+dpotrs+dpotri of the same n); grads/output: evidence gradients per "
+           "output (f and h); default run min = total x the domain's default U",
+           ["domain", "model", "N", "points", "collect", "fit", "fit u", "EM it",
+            "grads/output", "fit goal", "gradient", "total", "default run min"], rows)
 
 
 def _fps(call, frames):

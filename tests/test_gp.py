@@ -510,3 +510,71 @@ def test_pickled_model_predicts_the_same_and_leaves_out_caches(model):
     assert len(pickle.dumps(model)) == size
     copy = pickle.loads(pickle.dumps(model))
     assert all(np.array_equal(a, b) for a, b in zip(copy.predict(X[:9]), (mean, var)))
+
+
+# ------------------------------------------------------------------------------------------------
+# search="carried" (the fast refit) against search="full" (a full L-BFGS-B every maximisation)
+
+
+def _bench_data(rng, n, d=5, m=4):
+    """scripts/bench.py's hetgp problem: smooth outputs, noise sd 0.05 + 0.15 (x_1^2 + x_2^2)."""
+    X = rng.uniform(-1.0, 1.0, (n, d))
+    W = np.random.default_rng(123).standard_normal((d, m))
+    F = np.sin(X @ W) + 0.5 * X[:, :m] ** 2
+    sd = 0.05 + 0.15 * np.sum(X[:, :2] ** 2, axis=1, keepdims=True)
+    return X, F + sd * rng.standard_normal((n, m))
+
+
+@pytest.mark.parametrize("n, max_iter", [
+    (200, 1000), pytest.param(800, 10, marks=pytest.mark.slow)])
+def test_carried_search_reaches_the_full_searchs_evidence(n, max_iter):
+    """Cold fit on one draw, warm refit on a second: every output's evidence per point with
+    search="carried" is no worse than with search="full" (the previous code's L-BFGS-B per
+    maximisation) by more than 1e-3. All outputs are noisy: on noise-free ones the optimum
+    reached is path-dependent (docs/notes/refit-speed.md). At n = 200 the EM runs to Sec. 3.1's
+    rule (||delta theta_f|| < tol on every output) in both."""
+    rng = np.random.default_rng(n)
+    X, Y = _bench_data(rng, n)
+    X2, Y2 = _bench_data(rng, n)
+    lml = {}
+    for search in ("carried", "full"):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", ConvergenceWarning)
+            cold = HeteroscedasticGP(seed=0, max_iter=max_iter, h_optimize="first",
+                                     search=search).fit(X, Y)
+            warm = HeteroscedasticGP(seed=1, max_iter=max_iter, h_optimize="first",
+                                     search=search).fit(X2, Y2, init=cold)
+        lml[search] = (cold.log_marginal_likelihood() / n, warm.log_marginal_likelihood() / n)
+        if max_iter == 1000:
+            assert cold.converged_ and warm.converged_
+            assert np.all(warm.delta_theta_ < 1e-4) and np.all(warm.n_iter_per_output_ < 1000)
+    for carried, full in zip(lml["carried"], lml["full"]):
+        assert np.all(carried >= full - 1e-3), (carried, full)
+
+
+def test_e_step_from_the_m_step_point_equals_a_fresh_posterior():
+    """The E step reads the posterior off the M step's point; it equals the Eq. 1 training
+    predictive computed afresh (Posterior), so z is the same to rounding."""
+    rng = np.random.default_rng(1)
+    X, y = _sine_data(rng, 80)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ConvergenceWarning)
+        hgp = HeteroscedasticGP(seed=0, max_iter=3).fit(X, y)
+    theta, noise = hgp.f_hyperparameters_[0], hgp._train_noise[:, 0]
+    base = np.random.default_rng(5).standard_normal((80, 100))
+    point = hgp._evidence(0, noise).point(theta, keep_factor=False)
+    point.gradient()
+    np.testing.assert_allclose(hgp._e_step(theta, noise, base, 0, point),
+                               hgp._e_step(theta, noise, base, 0), rtol=1e-10, atol=1e-10)
+
+
+def test_search_setting_is_checked_and_only_l_bfgs_b_with_h_first_carries():
+    with pytest.raises(ValueError, match="search must be one of"):
+        HeteroscedasticGP(search="fast")
+    X, y = _sine_data(np.random.default_rng(4), 40)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ConvergenceWarning)
+        cg = HeteroscedasticGP(seed=0, max_iter=2, optimizer="CG").fit(X, y)
+    assert not cg._carries() and cg._f_curvature == [None]
+    assert not HeteroscedasticGP(h_optimize="every")._carries()
+    assert HeteroscedasticGP(h_optimize="first")._carries()

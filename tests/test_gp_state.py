@@ -96,12 +96,16 @@ def test_restored_model_is_bit_identical(fitted, transport, tmp_path):
     assert all(np.array_equal(again[k], v) for k, v in model.state().items())
 
 
-@pytest.mark.parametrize("refit", ["GP", "HeteroscedasticGP"])
+@pytest.mark.parametrize("refit", ["GP", "HeteroscedasticGP", "HeteroscedasticGP-first"])
 def test_warm_start_from_restored_model_is_bit_identical(fitted, refit, tmp_path):
+    """h_optimize="first" refits start from the curvatures the state carries."""
     model, data_name = fitted
     restored = from_state(_through_checkpoint(model.state(), tmp_path))
     X2, Y2 = _data(7, **DATASETS[data_name])
-    new = (lambda: GP()) if refit == "GP" else (lambda: HeteroscedasticGP(seed=1, max_iter=3))
+    new = {"GP": lambda: GP(),
+           "HeteroscedasticGP": lambda: HeteroscedasticGP(seed=1, max_iter=3),
+           "HeteroscedasticGP-first": lambda: HeteroscedasticGP(seed=1, max_iter=3,
+                                                                h_optimize="first")}[refit]
     from_original = _fit(new(), X2, Y2, init=model)
     from_restored = _fit(new(), X2, Y2, init=restored)
     Xq = np.random.default_rng(2).uniform(0.0, 9.0, (11, model.n_features_in_))
@@ -176,7 +180,7 @@ def _nan_at_first(a):
 @pytest.mark.parametrize("cls, change, match", [
     ("GP", _without("format"), "no key 'format'"),
     ("GP", _with("format", "sklearn"), "'format' is 'sklearn'; expected 'hetpg.gp'"),
-    ("GP", _with("version", 2), "'version' is 2; this hetpg reads version 1"),
+    ("GP", _with("version", 3), "'version' is 3; this hetpg reads versions 1 and 2"),
     ("GP", _with("version", True), "'version' is True"),
     ("GP", _with("class", "SVR"), "'class' is 'SVR'; expected one of"),
     ("GP", _with("class", ["GP"]), "'class' is \\['GP'\\]; expected one of"),
@@ -227,3 +231,27 @@ def test_state_scalars_may_be_numpy_scalars(states):
     assert restored.state().keys() == states["HeteroscedasticGP"].keys()
     assert all(np.array_equal(restored.state()[k], v)
                for k, v in states["HeteroscedasticGP"].items())
+
+
+def test_a_version_1_state_loads_and_warm_starts_without_curvature():
+    """A model saved before the carried search (version 1: no search, no curvatures) restores
+    as search="carried" with nothing carried; a warm start from it then begins with
+    L-BFGS-B, as a cold maximisation does, and equals one from the same model stripped of
+    its curvatures."""
+    X, Y = _data(0, **DATASETS["m3"])
+    state = _fit(HeteroscedasticGP(seed=0, max_iter=2, h_optimize="first"), X, Y).state()
+    assert np.any(state["f_curvature"]) and np.any(state["h_curvature"])  # something carried
+    old = {k: v for k, v in state.items() if k not in ("search", "f_curvature", "h_curvature")}
+    old["version"] = 1
+    restored = from_state(old)
+    assert restored.search == "carried"
+    assert restored._f_curvature == [None] * 3 and restored._h_curvature == [None] * 3
+    stripped = from_state({**state, "f_curvature": 0 * state["f_curvature"],
+                           "h_curvature": 0 * state["h_curvature"]})
+    X2, Y2 = _data(7, **DATASETS["m3"])
+    a = _fit(HeteroscedasticGP(seed=1, max_iter=2, h_optimize="first"), X2, Y2, init=restored)
+    b = _fit(HeteroscedasticGP(seed=1, max_iter=2, h_optimize="first"), X2, Y2, init=stripped)
+    Xq = np.random.default_rng(2).uniform(0.0, 9.0, (5, 3))
+    _assert_identical(_observables(a, Xq), _observables(b, Xq))
+    with pytest.raises(ValueError, match="version 1 has the key 'search'"):
+        from_state({**old, "search": "carried"})

@@ -9,7 +9,8 @@ from sklearn.gaussian_process import GaussianProcessRegressor
 from sklearn.gaussian_process.kernels import RBF, ConstantKernel, WhiteKernel
 
 from hetpg import kernels
-from hetpg.kernels import Evidence, Posterior, cholesky, cross_kernel, gram, inverse_weights
+from hetpg.kernels import (Evidence, Posterior, cholesky, cross_kernel, gram, inverse_lower,
+                           triangular_inverse)
 
 BOX = (-7.0, 7.0)
 
@@ -95,16 +96,22 @@ def test_evidence_gradient_matches_finite_differences(learn_noise):
     np.testing.assert_allclose(grad, numeric, rtol=1e-5, atol=1e-6)
 
 
-def test_inverse_weights_give_the_trace_of_k_inverse_times_a_symmetric_matrix():
+@pytest.mark.parametrize("n", [6, 300])
+def test_inverse_lower_is_the_lower_triangle_of_k_inverse(n):
+    """inverse_lower against numpy's inverse (and triangular_inverse against the identity),
+    across the recursion's leaves (n = 300 with leaf 64 and 7)."""
     rng = np.random.default_rng(5)
-    A = rng.normal(size=(6, 6))
-    K = A @ A.T + 6 * np.eye(6)
-    M = rng.normal(size=(6, 6))
-    M = M + M.T
+    A = rng.normal(size=(n, n))
+    K = A @ A.T + n * np.eye(n)
     L, jitter = cholesky(K, 0.0, 0.0, 0, [])
     assert jitter == 0.0
-    np.testing.assert_allclose(np.sum(inverse_weights(L) * M), np.trace(np.linalg.solve(K, M)),
-                               rtol=1e-10)
+    P = inverse_lower(L)
+    expected = np.linalg.inv(K)
+    np.testing.assert_allclose(P, np.tril(expected), rtol=1e-9,
+                               atol=1e-12 * np.abs(expected).max())
+    assert np.all(np.triu(P, 1) == 0.0)
+    for leaf in (64, 7):
+        np.testing.assert_allclose(triangular_inverse(L, leaf=leaf) @ L, np.eye(n), atol=1e-12)
 
 
 def test_cholesky_escalates_and_names_what_it_tried():
@@ -194,10 +201,10 @@ def test_search_survives_points_that_cannot_be_factorised(monkeypatch):
     y = 100.0 * np.sin(2 * X[:, 0])
     real = kernels.cholesky
 
-    def fragile(K, jitter, max_jitter, output, theta):
+    def fragile(K, jitter, max_jitter, output, theta, diagonal=()):
         if theta[2] > 1.0:
             raise np.linalg.LinAlgError("not positive definite (test)")
-        return real(K, jitter, max_jitter, output, theta)
+        return real(K, jitter, max_jitter, output, theta, diagonal)
 
     monkeypatch.setattr(kernels, "cholesky", fragile)
     bounds = [(np.log(1e-3), np.log(1e5))] * 2 + [(np.log(1e-3), np.log(1e2)),
@@ -208,3 +215,92 @@ def test_search_survives_points_that_cannot_be_factorised(monkeypatch):
     with pytest.raises(np.linalg.LinAlgError):
         Evidence(X, y, [(-1, 1), (-1, 1), (2, 3), (-9, 2)]).maximise(np.array([0.0, 0.0, 2.0,
                                                                                -1.0]))
+
+
+# ------------------------------------------------------------------------------------------------
+# EvidencePoint and the carried ascent (Evidence.ascend)
+
+
+def test_evidence_point_matches_value_and_grad_and_keeps_what_the_e_step_needs():
+    """The point's lml, gradient, alpha and inv_diag against sklearn-independent dense algebra:
+    np.linalg.solve/inv of K_f + K_g + jitter I."""
+    rng, X, y = _problem(11, n=60)
+    fixed = 0.05 + 0.1 * rng.uniform(size=60)
+    evidence = Evidence(X, y, [BOX] * 4, learn_noise=False, fixed_noise=fixed)
+    theta = np.array([0.2, -0.4, 0.6, 0.1])
+    point = evidence.point(theta, keep_factor=True)
+    Ky = _dense_kernel(X, X, theta) + np.diag(fixed + point.jitter)
+    np.testing.assert_allclose(point.alpha, np.linalg.solve(Ky, y), rtol=1e-9)
+    sign, logdet = np.linalg.slogdet(Ky)
+    assert point.lml == pytest.approx(
+        -0.5 * y @ np.linalg.solve(Ky, y) - 0.5 * logdet - 30 * np.log(2 * np.pi), rel=1e-10)
+    numeric = _central_differences(lambda t: evidence.value_and_grad(t, False)[0], theta)
+    np.testing.assert_allclose(point.gradient(), numeric, rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(point.inv_diag, np.diag(np.linalg.inv(Ky)), rtol=1e-9)
+    assert point.L is not None  # kept
+    post = Posterior.from_point(point, X, y)
+    np.testing.assert_array_equal(post.alpha, point.alpha)
+    other = rng.standard_normal(60)
+    np.testing.assert_allclose(post.conditioned_on(other).alpha, np.linalg.solve(Ky, other),
+                               rtol=1e-9)
+    released = evidence.point(theta, keep_factor=False)
+    released.gradient()
+    assert released.L is None
+    with pytest.raises(ValueError, match="keep_factor"):
+        Posterior.from_point(released, X, y)
+
+
+def test_ascend_with_carried_curvature_reaches_the_lbfgsb_optimum_in_fewer_evaluations(
+        monkeypatch):
+    """An M step whose K_g moved a little, started from the last optimum with its curvature,
+    reaches L-BFGS-B's evidence (to 1e-6 per point) with fewer factorisations."""
+    rng = np.random.default_rng(2)
+    X = rng.uniform(-1.0, 1.0, (150, 2))
+    y = 2.0 * np.sin(3.0 * X[:, 0]) + (X[:, 0] + 1.2) * 0.3 * rng.standard_normal(150)
+    y = (y - y.mean()) / y.std()
+    noise = 0.1 * (X[:, 0] + 1.2) ** 2
+    bounds = [(-7.0, 7.0)] * 3
+    first, curvature = Evidence(X, y, bounds, learn_noise=False, fixed_noise=noise).ascend(
+        np.zeros(3))
+    assert curvature is not None and curvature.shape == (3, 3)
+    np.linalg.cholesky(curvature)  # positive definite
+    moved = Evidence(X, y, bounds, learn_noise=False, fixed_noise=noise * 1.05)
+    counts = {"n": 0}
+    real = kernels.EvidencePoint.__init__
+
+    def counting(self, *args, **kwargs):
+        counts["n"] += 1
+        real(self, *args, **kwargs)
+
+    monkeypatch.setattr(kernels.EvidencePoint, "__init__", counting)
+    point, _ = moved.ascend(first.theta, curvature,
+                            stopping=kernels.Stopping(gain_tol=1e-6))
+    carried, counts["n"] = counts["n"], 0
+    _, reference = moved.maximise(first.theta)
+    assert point.lml >= reference - 1e-6 * 150
+    assert carried < counts["n"]
+    assert point.inv_diag is not None  # the gradient of the result is computed
+
+
+def test_ascend_respects_the_box_and_survives_points_that_cannot_be_factorised(monkeypatch):
+    """A curvature that points out of the box and into a region where K fails: the ascent
+    stays in the box, backs off (or hands over to L-BFGS-B) and ends at a factorisable
+    point at least as good as its start."""
+    rng = np.random.default_rng(0)
+    X = rng.uniform(-1, 1, (40, 2))
+    y = 100.0 * np.sin(2 * X[:, 0])
+    real = kernels.cholesky
+
+    def fragile(K, jitter, max_jitter, output, theta, diagonal=()):
+        if theta[2] > 1.0:
+            raise np.linalg.LinAlgError("not positive definite (test)")
+        return real(K, jitter, max_jitter, output, theta, diagonal)
+
+    monkeypatch.setattr(kernels, "cholesky", fragile)
+    bounds = [(-1.0, 1.0), (-1.0, 1.0), (-7.0, 7.0), (-9.0, 2.0)]
+    evidence = Evidence(X, y, bounds)
+    start = np.array([0.0, 0.0, 0.5, -1.0])
+    point, _ = evidence.ascend(start, np.eye(4) * 1e-3)  # a curvature that overshoots
+    lo, hi = np.array(bounds).T
+    assert np.all(point.theta >= lo) and np.all(point.theta <= hi) and point.theta[2] <= 1.0
+    assert point.lml >= evidence.value_and_grad(start, False)[0]

@@ -48,54 +48,26 @@ def lapack_unit(n, reps=9):
 
 
 class Counter:
-    """Wraps mod._evidence (and mod.lapack) to count calls per output."""
+    """Counts hetpg.kernels.EvidencePoint factorisations and gradients per process and output."""
 
     def __init__(self, mod):
-        self.mod = mod
+        import hetpg.kernels as kernels
         self.reset()
         counter = self
-        if hasattr(mod, "_EvidencePoint"):
-            cls = mod._EvidencePoint
-            init0, grad0 = cls.__init__, cls.gradient
+        cls = kernels.EvidencePoint
+        init0, grad0 = cls.__init__, cls.gradient
 
-            def init(pt, theta, X, y, fixed_noise, learn_noise, jitter, max_jitter, output,
-                     **kw):
-                pt._count_key = ("f" if fixed_noise is not None else "h", output)
-                counter.evals[(pt._count_key[0], False)][output] += 1
-                return init0(pt, theta, X, y, fixed_noise, learn_noise, jitter, max_jitter,
-                             output, **kw)
+        def init(pt, evidence, theta, keep_factor=True):
+            pt._count_key = ("f" if evidence.fixed_noise is not None else "h", evidence.output)
+            counter.evals[(pt._count_key[0], False)][evidence.output] += 1
+            return init0(pt, evidence, theta, keep_factor)
 
-            def gradient(pt):
-                if pt._grad is None:
-                    counter.grads[pt._count_key[0]][pt._count_key[1]] += 1
-                return grad0(pt)
-            cls.__init__, cls.gradient = init, gradient
-            mod._evidence_is_point = True
-        orig = mod._evidence
-        self._orig = orig
-
-        def wrapped(theta, X, y, fixed_noise, learn_noise, jitter, max_jitter, output,
-                    eval_gradient=True, *a, **k):
-            if not getattr(mod, "_evidence_is_point", False):
-                kind = "f" if fixed_noise is not None else "h"
-                counter.evals[(kind, False)][output] += 1
-                if eval_gradient:
-                    counter.grads[kind][output] += 1
-            return orig(theta, X, y, fixed_noise, learn_noise, jitter, max_jitter, output,
-                        eval_gradient, *a, **k)
-        mod._evidence = wrapped
-        real = mod.lapack
-
-        class Proxy:
-            def __getattr__(self, name):
-                fn = getattr(real, name)
-                if name in ("dpotrf", "dpotri", "dtrtri", "dpotrs"):
-                    def counted(*a, **k):
-                        counter.lapack[name] += 1
-                        return fn(*a, **k)
-                    return counted
-                return fn
-        mod.lapack = Proxy()
+        def gradient(pt):
+            if pt._grad is None:
+                counter.grads[pt._count_key[0]][pt._count_key[1]] += 1
+            return grad0(pt)
+        cls.__init__, cls.gradient = init, gradient
+        self.lapack = collections.Counter()
 
     def reset(self):
         self.evals = collections.defaultdict(lambda: collections.Counter())
@@ -112,6 +84,7 @@ def main():
     p.add_argument("--target", default="delta")
     p.add_argument("--json", default=None)
     p.add_argument("--no-count", action="store_true")
+    p.add_argument("--search", default=None)
     p.add_argument("--perturb", type=float, default=0.0,
                    help="scale X by (1 + perturb): a rounding-only change of the same data")
     args = p.parse_args()
@@ -138,7 +111,9 @@ def main():
                 warnings.simplefilter("ignore")
                 t0 = time.perf_counter()
                 new = mod.HeteroscedasticGP(n_samples=100, tol=1e-4, max_iter=args.max_iter,
-                                            seed=seed, h_optimize="first").fit(X, Y, init=model)
+                                            seed=seed, h_optimize="first",
+                                            **({"search": args.search} if args.search else {})
+                                            ).fit(X, Y, init=model)
                 dt = time.perf_counter() - t0
             lml = np.atleast_1d(new.log_marginal_likelihood())
             rec = dict(impl=impl, update=k + 1, warm=model is not None, n=len(X), m=Y.shape[1],
