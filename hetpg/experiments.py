@@ -49,7 +49,7 @@ import numpy as np
 
 from hetpg import checks, domains, plot, runs, sweeps
 from hetpg.data import collect, next_state_from_target, write_atomic
-from hetpg.gp import GP, ConvergenceWarning, HeteroscedasticGP
+from hetpg.gp import ESTIMATORS, GP, ConvergenceWarning, HeteroscedasticGP
 from hetpg.pg import MODELS
 
 FIGURES = ("fig2", "fig3a", "fig3b", "fig4")
@@ -209,14 +209,15 @@ def trajectory_errors(model, log, target="delta"):
 
 
 def model_test(domain, model, trajectories, seed, horizon=20, tol=1e-4, max_iter=1000,
-               n_samples=100):
+               n_samples=100, estimator="paper"):
     """Sec. 3.2 for one (domain, model, N, trial): fit on N random-policy trajectories of
-    `horizon` steps, test on a fresh one (``trajectory_errors``). A JSON-ready dict."""
+    `horizon` steps, test on a fresh one (``trajectory_errors``). A JSON-ready dict.
+    estimator: the HeteroscedasticGP's (default Alg. 1 as the paper writes it)."""
     spec = domains.get(domain)
     train = random_policy_data(spec, trajectories, seed, horizon, stream=0)
     test = random_policy_data(spec, 1, seed, horizon, stream=1)
     fitted = (HeteroscedasticGP(tol=tol, max_iter=max_iter, n_samples=n_samples,
-                                seed=_seed(seed, 4))
+                                seed=_seed(seed, 4), estimator=estimator)
               if model == "het" else GP(seed=_seed(seed, 4)))
     start = time.perf_counter()
     with warnings.catch_warnings():
@@ -245,7 +246,8 @@ _MODEL_TEST_CHECKS = dict(domain=lambda n, v: checks.choice(n, v, domains.NAMES)
                           model=lambda n, v: checks.choice(n, v, MODELS),
                           trajectories=checks.positive_int, seed=checks.non_negative_int,
                           horizon=checks.positive_int, tol=checks.positive_float,
-                          max_iter=checks.positive_int, n_samples=checks.positive_int)
+                          max_iter=checks.positive_int, n_samples=checks.positive_int,
+                          estimator=lambda n, v: checks.choice(n, v, ESTIMATORS))
 
 
 class ModelErrorTask:

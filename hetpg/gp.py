@@ -38,9 +38,28 @@ Numerics. A fixed ``jitter`` (default 1e-10, standardised units, like scikit-lea
 is always added to the diagonal and escalates up to ``max_jitter`` (default 1e-4) when the
 Cholesky factorisation fails (``hetpg.kernels.cholesky``).
 
-Heteroscedastic EM (Alg. 1). The E step samples ``f_ij ~ N(mu(x_i), v(x_i))`` with ``v`` the
-Eq. 1 predictive variance at the training inputs (it includes ``k_g(x_i)``, as in Kersting et
-al., who sample the predictive distribution of the first GP). The standard-normal base draws are
+Heteroscedastic EM (Alg. 1). Two estimators of the log-variance observations z, chosen by
+``estimator``:
+
+* ``"paper"``: Alg. 1 as the paper (and Kersting et al.) write it. The E step samples
+  ``f_ij ~ N(mu(x_i), v(x_i))`` with ``v`` the Eq. 1 predictive variance at the training inputs
+  (it includes ``k_g(x_i)``, as in Kersting et al., who sample the predictive distribution of
+  the first GP), ``z_i = log(1/M sum_j 0.5 (y_i - f_ij)^2)``, and the h-process learns a small
+  noise of its own; ``g(x) = exp(mu_h(x))``.
+* ``"leverage"`` (the default): each z_i is the log of one squared residual in disguise, so it
+  carries log-chi-square noise that the paper's h-process interpolates (held-out NLPD on the
+  motorcycle data 15.6 +- 11.0 against the standard GP's 4.58; ``docs/notes/gp.md``). Here
+  ``w_i = (y_i - mu_i)^2 + s_i^2`` is the exact expectation of ``(y_i - f_i)^2`` under the f
+  posterior (latent mean mu_i, variance s_i^2; no sampling). Under the model, ``y_i - mu_i ~
+  N(0, g_i - s_i^2)``, so ``w_i = g_i (rho_i u^2 + 1 - rho_i)`` with ``u ~ N(0, 1)`` and
+  ``rho_i = 1 - s_i^2 / g_i``: z_i = log w_i - b(rho_i) is unbiased for log g_i and has the
+  known variance v(rho_i), with ``b(rho) = E log(rho u^2 + 1 - rho)`` and ``v(rho) = Var log(rho
+  u^2 + 1 - rho)`` (``b(1) = -1.2704`` and ``v(1) = pi^2/2``: the log-chi-square bias and
+  variance, as in Yuan & Wahba 2004). The h-process is a GP on these z with that known
+  heteroscedastic noise (not a learned one; the last entry of ``h_hyperparameters_`` records
+  the log of its mean sd), its hyperparameters maximised with ``h_restarts`` extra random
+  starts, and the noise variance predicted is the log-normal mean ``g(x) = exp(mu_h(x) +
+  var_h(x) / 2)`` (K_g at the training inputs stays ``exp(mu_h(x_i))``). The standard-normal base draws are
 taken ONCE per fit from the seed (common random numbers), so the EM map is a deterministic
 function of the hyperparameters: it can reach a fixed point and the ``tol`` stopping rule of
 Sec. 3.1 is meaningful instead of being defeated by Monte-Carlo noise. Each output runs its own
@@ -110,6 +129,7 @@ threads included).
 """
 
 import dataclasses
+import functools
 import numbers
 import warnings
 
@@ -118,8 +138,8 @@ import numpy as np
 from hetpg.kernels import (DEFAULT_JITTER, DEFAULT_MAX_JITTER, OPTIMIZERS, Evidence, Posterior,
                            Stopping)
 
-__all__ = ["GP", "HeteroscedasticGP", "ConvergenceWarning", "from_state", "SEARCHES",
-           "STATE_FORMAT", "STATE_VERSION"]
+__all__ = ["GP", "HeteroscedasticGP", "ConvergenceWarning", "from_state", "ESTIMATORS",
+           "SEARCHES", "STATE_FORMAT", "STATE_VERSION", "leverage_moments"]
 
 STATE_FORMAT = "hetpg.gp"
 """The ``format`` entry of every ``state()``."""
@@ -157,6 +177,15 @@ NOISE_VARIANCE_FLOOR = 1e-8
 H_OPTIMIZE = ("first", "every")
 """The values of ``HeteroscedasticGP(h_optimize=...)``."""
 
+ESTIMATORS = ("leverage", "paper")
+"""The values of ``HeteroscedasticGP(estimator=...)`` (module docstring)."""
+
+_ESTIMATOR_DEFAULTS = {"leverage": ("first", 4), "paper": ("every", 0)}
+"""Per estimator, what h_optimize=None and h_restarts=None become."""
+
+MIN_Z_NOISE_VARIANCE = 1e-6
+"""Floor of the known noise variance v(rho) of z (log units): rho -> 0 gives v -> 0."""
+
 SEARCHES = ("carried", "full")
 """The values of ``HeteroscedasticGP(search=...)``: how the EM's maximisations are computed."""
 
@@ -181,6 +210,44 @@ _DEFAULT_START = {"log_length": 0.0, "log_signal": 0.0, "log_noise": 0.5 * np.lo
 _OPTIMIZERS = OPTIMIZERS + (None,)
 
 _Posterior = Posterior  # the name pickles written before hetpg.kernels existed refer to
+
+
+_LEVERAGE_MIN_GAP = 1e-12
+"""1 - rho below this counts as rho = 1 in leverage_moments."""
+
+
+@functools.lru_cache(maxsize=4)
+def _leverage_table(points=601):
+    """Grid x = log(1 - rho) (points,) from log(_LEVERAGE_MIN_GAP) to 0, and E, Var of
+    log(rho u^2 + 1 - rho), u ~ N(0, 1), on it; the last entries are rho = 1.
+
+    E f(u^2) = int_0^inf f(s^2) 2 phi(s) ds, and with s = exp(t) the integrand is smooth and
+    decays doubly exponentially as t -> inf and like t e^t as t -> -inf: the trapezoid rule on
+    t in [-40, 4] with 4001 nodes is exact to ~1e-12 (b(1) = digamma(1/2) + log 2 =
+    -1.2703628454614782, v(1) = pi^2 / 2). The grid is uniform in log(1 - rho) because b and v
+    change fastest as rho -> 1.
+    """
+    t = np.linspace(-40.0, 4.0, 4001)
+    weights = 2.0 * np.exp(t - 0.5 * np.exp(2.0 * t)) / np.sqrt(2.0 * np.pi) * (t[1] - t[0])
+    weights[[0, -1]] *= 0.5
+    x = np.linspace(np.log(_LEVERAGE_MIN_GAP), 0.0, points)
+    gap = np.r_[np.exp(x), 0.0]  # 1 - rho, the last rho = 1
+    with np.errstate(divide="ignore"):
+        logs = np.logaddexp(np.log1p(-gap)[:, None] + 2.0 * t[None, :], np.log(gap)[:, None])
+    mean = logs @ weights
+    return x, mean, np.maximum((logs - mean[:, None]) ** 2 @ weights, 0.0)
+
+
+def leverage_moments(rho):
+    """b(rho) = E log(rho u^2 + 1 - rho) and v(rho) = Var of it, u ~ N(0, 1), for rho: array in
+    [0, 1] (clipped), interpolated in log(1 - rho) on a 601-point table (error < 1e-3)."""
+    x, mean, var = _leverage_table()
+    gap = np.maximum(1.0 - np.clip(rho, 0.0, 1.0), _LEVERAGE_MIN_GAP)
+    at_one = gap <= _LEVERAGE_MIN_GAP
+    xq = np.log(gap)
+    b = np.where(at_one, mean[-1], np.interp(xq, x, mean[:-1]))
+    v = np.where(at_one, var[-1], np.interp(xq, x, var[:-1]))
+    return b, v
 
 
 class ConvergenceWarning(UserWarning):
@@ -533,11 +600,17 @@ class HeteroscedasticGP(_Standardised):
         EM makes one E step, then stops (``n_iter_ == 1``, ``converged_``).
     n_restarts, jitter, max_jitter : as for GP (restarts apply to the initial standard GP fit
         only).
-    h_optimize : "every" (default) re-maximises the h-process evidence in every E step;
-        "first" only in the first E step of a fit, later E steps re-condition the h-process on
-        the new z with those hyperparameters (one Cholesky instead of an optimisation). With a
-        warm start (``init``) the h hyperparameters are already near their optimum, which is
-        how the policy learner refits after every update.
+    estimator : "leverage" (default) or "paper": how z and the h-process are built (module
+        docstring). "paper" is Alg. 1 as the paper writes it.
+    h_optimize : "every" re-maximises the h-process evidence in every E step; "first" only in
+        the first E step of a fit, later E steps re-condition the h-process on the new z with
+        those hyperparameters. With a warm start (``init``) the h hyperparameters are already
+        near their optimum, which is how the policy learner refits after every update. None
+        (default): "first" for estimator="leverage", "every" for "paper".
+    h_restarts : extra random starts (drawn from ``seed``) of each h-process maximisation of a
+        fit without a HeteroscedasticGP ``init`` (a warm fit starts from init's theta_h); None
+        (default): 4 for estimator="leverage" (its evidence has flat local optima with a
+        constant noise), 0 for "paper".
     search : how the EM's maximisations (M steps, h-process) are computed; the model is the
         same. "carried" (default): each maximisation of an output starts from the last one's
         result and curvature (BFGS, carried across EM iterations and, through ``init``, across
@@ -558,6 +631,8 @@ class HeteroscedasticGP(_Standardised):
     h_hyperparameters_ : (m, d + 2) ``[log l, log sigma, log sigma_n]`` of the h-process (in
         standardised z units), settable.
     z_ : (n, m) log-variance observations of the last E step (standardised-target units).
+    z_noise_ : (n, m) the known noise variance of z (log units) the h-process of
+        estimator="leverage" is conditioned with; zeros for "paper" (its h-process learns it).
     n_iter_ : EM iterations (M steps) of the slowest output; n_iter_per_output_ : (m,).
     converged_ : bool, every output met the tol rule; delta_theta_ : (m,) last ||delta theta_f||.
     """
@@ -566,23 +641,32 @@ class HeteroscedasticGP(_Standardised):
     _STATE_SETTINGS = (("n_samples", "int"), ("tol", "number"), ("max_iter", "int"),
                        ("seed", "seed"), ("optimizer", "optimizer"), ("n_restarts", "int"),
                        ("jitter", "number"), ("max_jitter", "number"), ("h_optimize", "str"),
-                       ("search", "str"))
+                       ("search", "str"), ("estimator", "str"), ("h_restarts", "int"))
     _STATE_ARRAYS = (("f_hyperparameters", ("m", "d+1"), "finite"),
                      ("h_hyperparameters", ("m", "d+2"), "finite"),
                      ("z", ("n", "m"), "finite"), ("z_mean", ("m",), "finite"),
                      ("z_std", ("m",), "positive"), ("n_iter_per_output", ("m",), "count"),
                      ("delta_theta", ("m",), "nonnegative"),
                      ("f_curvature", ("m", "d+1", "d+1"), "finite"),
-                     ("h_curvature", ("m", "d+2", "d+2"), "finite"))
+                     ("h_curvature", ("m", "d+2", "d+2"), "finite"),
+                     ("z_noise", ("n", "m"), "nonnegative"))
     _STATE_SCALARS = (("n_iter", "int"), ("converged", "bool"))
-    _STATE_V1_DEFAULTS = ("search", "f_curvature", "h_curvature")  # keys version 1 lacks
+    _STATE_V1_DEFAULTS = ("search", "estimator", "h_restarts", "f_curvature", "h_curvature",
+                          "z_noise")  # keys version 1 lacks
 
     def __init__(self, n_samples=100, tol=1e-4, max_iter=1000, seed=None, optimizer="L-BFGS-B",
                  n_restarts=0, jitter=DEFAULT_JITTER, max_jitter=DEFAULT_MAX_JITTER,
-                 h_optimize="every", search="carried"):
+                 h_optimize=None, search="carried", estimator="leverage", h_restarts=None):
         _check_settings(optimizer, n_restarts, jitter, max_jitter)
+        if estimator not in ESTIMATORS:
+            raise ValueError(f"estimator must be one of {ESTIMATORS}; got {estimator!r}")
+        default_h_optimize, default_h_restarts = _ESTIMATOR_DEFAULTS[estimator]
+        h_optimize = default_h_optimize if h_optimize is None else h_optimize
+        h_restarts = default_h_restarts if h_restarts is None else h_restarts
         if h_optimize not in H_OPTIMIZE:
             raise ValueError(f"h_optimize must be one of {H_OPTIMIZE}; got {h_optimize!r}")
+        if isinstance(h_restarts, bool) or int(h_restarts) != h_restarts or h_restarts < 0:
+            raise ValueError(f"h_restarts must be an integer >= 0; got {h_restarts}")
         if search not in SEARCHES:
             raise ValueError(f"search must be one of {SEARCHES}; got {search!r}")
         if int(n_samples) != n_samples or n_samples < 1:
@@ -593,6 +677,8 @@ class HeteroscedasticGP(_Standardised):
             raise ValueError(f"max_iter must be an integer >= 1; got {max_iter}")
         self.h_optimize = h_optimize
         self.search = search
+        self.estimator = estimator
+        self.h_restarts = int(h_restarts)
         self.n_samples = int(n_samples)
         self.tol = tol
         self.max_iter = int(max_iter)
@@ -620,9 +706,13 @@ class HeteroscedasticGP(_Standardised):
         # Common random numbers: the base draws of Alg. 1 line 6, once per fit.
         base = rng.standard_normal((m, n, self.n_samples))
         self.z_ = np.empty((n, m))
+        self.z_noise_ = np.zeros((n, m))
         self.n_iter_per_output_ = np.zeros(m, dtype=int)
         self.delta_theta_ = np.full(m, np.inf)
         self._z_mean, self._z_std = np.zeros(m), np.ones(m)
+        # random restarts of the h-process evidence in cold fits only: a warm fit starts from
+        # the last fit's theta_h (the learner's refits; restarts made them 6x slower)
+        h_restarts = 0 if isinstance(init, HeteroscedasticGP) else self.h_restarts
         for j in range(m):
             f_point = h_factor = None  # the last M step's point, the h-process' Posterior
             for t in range(1, self.max_iter + 1):
@@ -630,7 +720,7 @@ class HeteroscedasticGP(_Standardised):
                 optimise = t == 1 or self.h_optimize == "every"
                 theta_h[j], noise[:, j], h_factor, h_curvature[j] = self._fit_h_process(
                     theta_h[j], z, j, rng, optimise, None if optimise else h_factor,
-                    h_curvature[j])
+                    h_curvature[j], h_restarts)
                 f_point, f_curvature[j] = self._m_step(
                     theta_f[j], noise[:, j], j, rng, warm=(t == 1 and init is not None),
                     curvature=f_curvature[j], last=(t == self.max_iter))
@@ -694,28 +784,53 @@ class HeteroscedasticGP(_Standardised):
         if point is None:
             post = Posterior(self._X, y, theta_f, noise, self.jitter, self.max_jitter, output)
             mean = post.training_mean(y, noise)
-            var = post.training_latent_variance(noise) + noise
+            latent = post.training_latent_variance(noise)
         else:
             # with Ky = K_f + G (G = noise + jitter): mu = K_f Ky^-1 y = y - G alpha and
             # diag(K_f - K_f Ky^-1 K_f) = g - g^2 diag(Ky^-1), as Posterior computes them
             g = noise + point.jitter
             mean = y - g * point.alpha
-            var = np.maximum(g - g ** 2 * point.inv_diag, 0.0) + noise
-        samples = mean[:, None] + np.sqrt(var)[:, None] * base
+            latent = np.maximum(g - g ** 2 * point.inv_diag, 0.0)
+        if self.estimator == "leverage":
+            # w = E_f[(y - f)^2] = g (rho u^2 + 1 - rho) under the model (module docstring)
+            w = (y - mean) ** 2 + latent
+            bias, variance = leverage_moments(1.0 - latent / noise)
+            self.z_noise_[:, output] = np.maximum(variance, MIN_Z_NOISE_VARIANCE)
+            return np.log(np.maximum(w, Z_FLOOR)) - bias
+        samples = mean[:, None] + np.sqrt(latent + noise)[:, None] * base
         return np.log(np.maximum(np.mean(0.5 * (y[:, None] - samples) ** 2, axis=1), Z_FLOOR))
 
-    def _fit_h_process(self, theta_h, z, output, rng, optimise, factor=None, curvature=None):
+    def _fit_h_process(self, theta_h, z, output, rng, optimise, factor=None, curvature=None,
+                       restarts=0):
         """Fit the h-process of one output to z: (n,), maximising its evidence from theta_h if
         `optimise` and an optimizer is set, and condition it.
 
         factor: a Posterior of this output's h-process at theta_h (its K_h + sigma_n^2 I does
         not depend on z), re-conditioned on the new z with one solve; curvature: as for
-        _m_step. Returns theta_h, K_g's new diagonal (n,), the Posterior (for the next call's
-        factor) and the curvature to carry on.
+        _m_step; restarts: random restarts of the maximisation. Returns theta_h, K_g's new
+        diagonal (n,), the Posterior (for the next call's factor) and the curvature to carry on.
+
+        estimator="leverage": the h-process has the known noise z_noise_ (set by the E step),
+        so theta_h[:d + 1] is maximised and theta_h[d + 1]
+        records the log of the noise's root mean square; a new factor every call (the noise
+        moves with z).
         """
         self.z_[:, output] = z
         z_mean, z_std = _standardiser(z[:, None])
         self._z_mean[output], self._z_std[output] = z_mean[0], z_std[0]
+        if self.estimator == "leverage":
+            d = self.n_features_in_
+            theta_h = np.array(theta_h, dtype=float)
+            known = self.z_noise_[:, output] / z_std[0] ** 2
+            if optimise and self.optimizer is not None:
+                evidence = Evidence(self._X, (z - z_mean[0]) / z_std[0], _bounds(d, False),
+                                    learn_noise=False, fixed_noise=known, jitter=self.jitter,
+                                    max_jitter=self.max_jitter, output=output)
+                theta_h[:d + 1], _ = evidence.maximise(
+                    theta_h[:d + 1], method=self.optimizer, n_restarts=restarts, rng=rng)
+            theta_h[d + 1] = 0.5 * np.log(np.mean(known))
+            factor, noise = self._condition_h_process(theta_h, output)
+            return theta_h, noise, factor, curvature
         if optimise and self.optimizer is not None:
             z_s = (z - z_mean[0]) / z_std[0]
             evidence = Evidence(self._X, z_s, _bounds(self.n_features_in_, True,
@@ -728,7 +843,8 @@ class HeteroscedasticGP(_Standardised):
                                                    keep_factor=True)
                 theta_h, factor = point.theta, Posterior.from_point(point, self._X, z_s)
             else:
-                theta_h, _ = evidence.maximise(theta_h, method=self.optimizer, rng=rng)
+                theta_h, _ = evidence.maximise(theta_h, method=self.optimizer,
+                                               n_restarts=restarts, rng=rng)
                 factor = None
         factor, noise = self._condition_h_process(theta_h, output, factor)
         return theta_h, noise, factor, curvature
@@ -786,7 +902,10 @@ class HeteroscedasticGP(_Standardised):
         factor: a Posterior at theta_h on other z (re-conditioned: one solve), or None."""
         d = self.n_features_in_
         z_s = (self.z_[:, output] - self._z_mean[output]) / self._z_std[output]
-        noise_var = np.exp(2.0 * theta_h[d + 1])
+        if self.estimator == "leverage":  # the known noise of z (see _fit_h_process)
+            noise_var = self.z_noise_[:, output] / self._z_std[output] ** 2
+        else:
+            noise_var = np.exp(2.0 * theta_h[d + 1])
         if factor is None:
             post = Posterior(self._X, z_s, theta_h, noise_var, self.jitter, self.max_jitter,
                              output)
@@ -804,6 +923,7 @@ class HeteroscedasticGP(_Standardised):
                 "f_curvature": stacked(self._f_curvature, d + 1),
                 "h_curvature": stacked(self._h_curvature, d + 2),
                 "z": self.z_, "z_mean": self._z_mean, "z_std": self._z_std,
+                "z_noise": self.z_noise_,
                 "n_iter_per_output": self.n_iter_per_output_, "delta_theta": self.delta_theta_,
                 "n_iter": int(self.n_iter_), "converged": bool(self.converged_)}
 
@@ -817,6 +937,10 @@ class HeteroscedasticGP(_Standardised):
                              f"({counts.max()}); got {values['n_iter']}")
         self._restore_data(values)
         self.z_, self._z_mean, self._z_std = values["z"], values["z_mean"], values["z_std"]
+        self.z_noise_ = values["z_noise"]
+        if self.estimator == "leverage" and not np.all(self.z_noise_ > 0):
+            raise ValueError("state key 'z_noise' must be > 0 for estimator='leverage' (the "
+                             "known noise of z)")
         self.n_iter_per_output_, self.delta_theta_ = counts, values["delta_theta"]
         self.n_iter_, self.converged_ = values["n_iter"], values["converged"]
         self._f_curvature, self._h_curvature = (
@@ -863,13 +987,19 @@ class HeteroscedasticGP(_Standardised):
     # -- prediction ------------------------------------------------------------------------------
 
     def _noise_variance_std(self, Xs):
-        """exp(mu_h(Xs)) in standardised-target units, (k, m); Xs in user units."""
+        """g(Xs) in standardised-target units, (k, m); Xs in user units: exp(mu_h(Xs)), or
+        for estimator="leverage" the log-normal mean exp(mu_h(Xs) + var_h(Xs) / 2)."""
         Xs = self._query(Xs)
-        mu_h = np.stack([post.predict(Xs, self._X)[0] for post in self._h_posteriors], axis=1)
-        return np.exp(mu_h * self._z_std + self._z_mean)
+        predicted = [post.predict(Xs, self._X) for post in self._h_posteriors]
+        mu_h = np.stack([mean for mean, _ in predicted], axis=1)
+        log_g = mu_h * self._z_std + self._z_mean
+        if self.estimator == "leverage":
+            log_g = log_g + 0.5 * np.stack([var for _, var in predicted], axis=1) * self._z_std ** 2
+        return np.exp(log_g)
 
     def noise_variance(self, Xs, y_scale=None):
-        """g(x*) = exp(mu_h(x*)) (Eq. 4 posterior mean) at Xs: (k, d) -> (k,) or (k, m).
+        """g(x*) at Xs: (k, d) -> (k,) or (k, m): exp(mu_h(x*)) (Eq. 4 posterior mean), or for
+        estimator="leverage" the log-normal mean exp(mu_h(x*) + var_h(x*) / 2).
 
         Original units, or with y_scale: (m,) the variance of y / y_scale (the standardised
         units of another model whose target standard deviations are y_scale).
@@ -885,7 +1015,8 @@ class HeteroscedasticGP(_Standardised):
     def predict(self, Xs, noise=True):
         """Eq. 1 mean and variance at Xs: (k, d) -> (k,) or (k, m) each, original units.
 
-        var = k_f** + exp(mu_h(x*)) - k_f*^T (K_f + K_g)^-1 k_f*; noise=False drops exp(mu_h).
+        var = k_f** + g(x*) - k_f*^T (K_f + K_g)^-1 k_f* with g as ``noise_variance``;
+        noise=False drops g.
         """
         Xq = self._query(Xs)
         mean = np.empty((Xq.shape[0], self.n_outputs_))
@@ -997,8 +1128,9 @@ def _array_from_state(state, key, shape, kind, dims):
 
 
 def _upgraded_from_version_1(state, cls):
-    """A version 1 state with the keys version 2 added: a HeteroscedasticGP searches
-    "carried" and carries no curvature (zero matrices)."""
+    """A version 1 state with the keys version 2 added: a HeteroscedasticGP of estimator
+    "paper" without restarts (what version 1 computed) that searches "carried" and carries no
+    curvature (zero matrices)."""
     state = {key: state[key] for key in state.keys()}
     if cls is HeteroscedasticGP:
         for key in cls._STATE_V1_DEFAULTS:
@@ -1008,8 +1140,10 @@ def _upgraded_from_version_1(state, cls):
             m, p = np.shape(state["f_hyperparameters"])
         except (KeyError, ValueError):
             return state  # reported by the key checks that follow
-        state.update(search="carried", f_curvature=np.zeros((m, p, p)),
-                     h_curvature=np.zeros((m, p + 1, p + 1)))
+        n = np.shape(state["z"])[0] if "z" in state else 0
+        state.update(search="carried", estimator="paper", h_restarts=0,
+                     f_curvature=np.zeros((m, p, p)), h_curvature=np.zeros((m, p + 1, p + 1)),
+                     z_noise=np.zeros((n, m)))
     return state
 
 

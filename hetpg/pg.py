@@ -31,7 +31,8 @@ import numpy as np
 from hetpg import checks
 from hetpg import domains as domains_lib
 from hetpg.data import TARGETS, Transitions, collect, next_state_from_target
-from hetpg.gp import GP, H_OPTIMIZE, SEARCHES, ConvergenceWarning, HeteroscedasticGP
+from hetpg.gp import (ESTIMATORS, GP, H_OPTIMIZE, SEARCHES, ConvergenceWarning,
+                      HeteroscedasticGP)
 from hetpg.rollout import MODES, check_mode, rollout_returns
 
 MODELS = ("het", "gp")
@@ -171,6 +172,10 @@ class Config:
         "EM iterations per update (each fit is warm-started from the previous update's)")
     h_optimize: str = _setting("first", _one_of(H_OPTIMIZE),
                                "re-maximise the h-process evidence in the first or every E step")
+    estimator: str = _setting("paper", _one_of(ESTIMATORS),
+                              "how the heteroscedastic E step estimates the log noise: paper "
+                              "(Alg. 1's sampled z) or leverage (exact, bias-corrected z with "
+                              "its known noise; calibrated, see docs/notes/gp.md)")
     search: str = _setting("carried", _one_of(SEARCHES),
                            "how the EM's maximisations are computed: carried (a trust-region "
                            "ascent from the last one's curvature, 3-4x faster) or full "
@@ -286,7 +291,8 @@ class Trainer:
             model = HeteroscedasticGP(n_samples=self.config.n_samples, tol=self.config.tol,
                                       max_iter=self.config.max_iter, seed=seed,
                                       h_optimize=self.config.h_optimize,
-                                      search=self.config.search)
+                                      search=self.config.search,
+                                      estimator=self.config.estimator)
         else:
             model = GP(seed=seed)
         with warnings.catch_warnings():

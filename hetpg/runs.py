@@ -69,7 +69,8 @@ _LEGACY_PICKLE_VERSION = 1
 # then. Kept apart from today's defaults (hetpg.domains.Defaults), which may change without
 # changing how an old run resumes.
 LEGACY_SETTINGS = {"step_rule": "capped", "line_search": 0, "explore": 0.0, "max_iter": 10,
-                   "schedule": "fixed", "schedule_decay": 50.0, "search": "full"}
+                   "schedule": "fixed", "schedule_decay": 50.0, "search": "full",
+                   "estimator": "paper"}
 
 
 class RunDirectoryError(ValueError):

@@ -168,6 +168,83 @@ def bench_hetgp(args):
             "warm lml/pt", "lml/pt diff"], rows)
 
 
+def _nlpd(mean, var, y):
+    """Mean negative log predictive density and the largest squared z of held-out y."""
+    return (float(np.mean(0.5 * np.log(2 * np.pi * var) + 0.5 * (y - mean) ** 2 / var)),
+            float(np.max((y - mean) ** 2 / var)))
+
+
+def _calibration_data(args):
+    """(name, splits) pairs; each split is (X, y, X_test, y_test): the motorcycle data (ten
+    90/10 splits), Goldberg's problem (200 training, 1000 test points per seed) and the
+    learner's usv transitions (fit on update k, score update k + 1, outputs x and y)."""
+    import pathlib
+
+    from hetpg.pg import Config, Trainer
+
+    table = pathlib.Path(__file__).resolve().parents[1] / "tests" / "data" / "mcycle.csv"
+    data = np.loadtxt(table, delimiter=",", comments="#", skiprows=4)
+    X, y = data[:, :1], data[:, 1]
+    count = 3 if args.quick else 10
+    mcycle = []
+    for seed in range(count):
+        order = np.random.default_rng(seed).permutation(len(y))
+        mcycle.append((X[order[13:]], y[order[13:]], X[order[:13]], y[order[:13]]))
+    goldberg = []
+    for seed in range(count):
+        rng = np.random.default_rng(seed)
+        draws = []
+        for n in (200, 1000):
+            x = rng.uniform(0.0, 1.0, n)
+            draws += [x[:, None], 2.0 * np.sin(2.0 * np.pi * x) + (x + 0.5) * rng.standard_normal(n)]
+        goldberg.append(tuple(draws))
+    trainer = Trainer(Config(domain="usv", updates=3 if args.quick else 5))
+    logs = []
+    for _ in range(trainer.config.updates):
+        logs.append(trainer.step()[1])
+    usv = [(a.inputs(), a.targets("delta")[:, j], b.inputs(), b.targets("delta")[:, j])
+           for a, b in zip(logs, logs[1:]) for j in (0, 1)]
+    return [("mcycle", mcycle), ("goldberg", goldberg), ("usv x/y", usv)]
+
+
+def bench_calibration(args):
+    """Held-out NLPD (lower is better) and fit time: HeteroscedasticGP (both estimators), the
+    standard GP and, when installed, hetgpy (hetGP().mle(X, y), predictive variance sd2 +
+    nugs), on the same splits; "max z^2": the worst held-out point's squared z."""
+    models = {"GP": lambda: GP(),
+              "HeteroscedasticGP(leverage)": lambda: HeteroscedasticGP(seed=0),
+              "HeteroscedasticGP(paper)": lambda: HeteroscedasticGP(seed=0, estimator="paper")}
+    try:
+        from hetgpy import hetGP
+    except ImportError:
+        hetGP = None
+        print("calibration: hetgpy is not installed (pip install hetgpy): its rows are skipped")
+    rows = []
+    for data, splits in _calibration_data(args):
+        for name, make in list(models.items()) + ([("hetgpy", None)] if hetGP else []):
+            scores, worst, seconds = [], [], []
+            for X, y, X_test, y_test in splits:
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore")
+                    if make is None:
+                        model, t = _timed(lambda: hetGP())
+                        _, t = _timed(lambda: model.mle(X, y))
+                        p = model.predict(X_test)
+                        mean, var = p["mean"], p["sd2"] + p["nugs"]
+                    else:
+                        model, t = _timed(lambda: make().fit(X, y))
+                        mean, var = model.predict(X_test)
+                nlpd, z2 = _nlpd(mean, var, y_test)
+                scores.append(nlpd)
+                worst.append(z2)
+                seconds.append(t)
+            se = np.std(scores, ddof=1) / np.sqrt(len(scores))
+            rows.append([data, name, str(len(splits)), float(np.mean(scores)), float(se),
+                         max(worst), float(np.mean(seconds))])
+    _table("calibration: held-out NLPD, mean and standard error over splits, and mean fit "
+           "seconds", ["data", "model", "splits", "NLPD", "se", "max z^2", "fit s"], rows)
+
+
 def bench_predict(args):
     """predict throughput at n training points, 4 outputs, vs scikit-learn predict per output."""
     n, k = (200, 2000) if args.quick else (800, 10000)
@@ -436,7 +513,8 @@ def bench_sweep(args):
             "overhead % of run time"], rows)
 
 
-SECTIONS = {"gp": bench_gp, "hetgp": bench_hetgp, "predict": bench_predict,
+SECTIONS = {"gp": bench_gp, "hetgp": bench_hetgp, "calibration": bench_calibration,
+            "predict": bench_predict,
             "suite": bench_suite, "rollout": bench_rollout, "update": bench_update,
             "render": bench_render, "sweep": bench_sweep}
 

@@ -10,7 +10,7 @@ import pytest
 from sklearn.gaussian_process import GaussianProcessRegressor
 from sklearn.gaussian_process.kernels import RBF, ConstantKernel, WhiteKernel
 
-from hetpg.gp import GP, ConvergenceWarning, HeteroscedasticGP
+from hetpg.gp import ESTIMATORS, GP, ConvergenceWarning, HeteroscedasticGP, leverage_moments
 
 RTOL = 1e-8
 
@@ -158,8 +158,8 @@ def test_heteroscedastic_predict_is_eq1(sine_fits):
     def k(P, Q):
         return np.exp(2 * theta[1] - 0.5 * ((P[:, None, 0] - Q[None, :, 0]) / np.exp(theta[0])) ** 2)
 
-    K_g = hgp.noise_variance(X) / y_std ** 2
-    Ky = k(A, A) + np.diag(K_g + 1e-10)
+    K_g = hgp._train_noise[:, 0]  # exp(mu_h(x_i)), standardised (the log-normal mean only
+    Ky = k(A, A) + np.diag(K_g + 1e-10)  # enters at new inputs)
     ks = k(A, B)
     mean = ks.T @ np.linalg.solve(Ky, (y - y_mean) / y_std) * y_std + y_mean
     latent = (np.exp(2 * theta[1]) - np.sum(ks * np.linalg.solve(Ky, ks), 0)) * y_std ** 2
@@ -218,10 +218,11 @@ def test_warm_start_reuses_hyperparameters():
     copy = GP(optimizer=None).fit(X, Y, init=gp)
     np.testing.assert_array_equal(copy.hyperparameters_, gp.hyperparameters_)
     np.testing.assert_array_equal(copy.predict(X[:5])[1], gp.predict(X[:5])[1])
-    hgp = HeteroscedasticGP(seed=0, max_iter=200).fit(X, Y)
+    # Alg. 1's EM (estimator="paper"): the warm start is the cheap path
+    hgp = HeteroscedasticGP(seed=0, max_iter=200, estimator="paper").fit(X, Y)
     X2, Y2 = _smooth_data(rng, n=50)
-    warm = HeteroscedasticGP(seed=1, max_iter=200).fit(X2, Y2, init=hgp)
-    cold = HeteroscedasticGP(seed=1, max_iter=200).fit(X2, Y2)
+    warm = HeteroscedasticGP(seed=1, max_iter=200, estimator="paper").fit(X2, Y2, init=hgp)
+    cold = HeteroscedasticGP(seed=1, max_iter=200, estimator="paper").fit(X2, Y2)
     assert warm.converged_ and warm.n_iter_ <= cold.n_iter_
 
 
@@ -244,12 +245,16 @@ def test_hyperparameters_are_settable():
 def test_same_seed_same_model_bit_for_bit():
     rng = np.random.default_rng(6)
     X, y = _sine_data(rng, 60)
-    fits = [HeteroscedasticGP(seed=11, n_samples=50).fit(X, y) for _ in range(2)]
-    other = HeteroscedasticGP(seed=12, n_samples=50).fit(X, y)
-    assert np.array_equal(fits[0].f_hyperparameters_, fits[1].f_hyperparameters_)
-    assert np.array_equal(fits[0].h_hyperparameters_, fits[1].h_hyperparameters_)
-    assert np.array_equal(fits[0].predict(X)[1], fits[1].predict(X)[1])
-    assert not np.array_equal(fits[0].z_, other.z_)
+    for estimator in ESTIMATORS:
+        fits = [HeteroscedasticGP(seed=11, n_samples=50, estimator=estimator).fit(X, y)
+                for _ in range(2)]
+        assert np.array_equal(fits[0].f_hyperparameters_, fits[1].f_hyperparameters_)
+        assert np.array_equal(fits[0].h_hyperparameters_, fits[1].h_hyperparameters_)
+        assert np.array_equal(fits[0].predict(X)[1], fits[1].predict(X)[1])
+    # the paper's z are Monte-Carlo draws from the seed (the leverage z are exact)
+    paper = [HeteroscedasticGP(seed=seed, n_samples=50, estimator="paper").fit(X, y)
+             for seed in (11, 12)]
+    assert not np.array_equal(paper[0].z_, paper[1].z_)
     restarts = [GP(n_restarts=2, seed=3).fit(X, y).hyperparameters_ for _ in range(2)]
     assert np.array_equal(*restarts)
 
@@ -383,25 +388,32 @@ def test_non_positive_definite_kernel_raises_linalg_error_with_context():
     GP(optimizer=None, jitter=0.0, max_jitter=1e-9).fit(X, Y, init=[good, degenerate])
 
 
-def test_h_optimize_first_tracks_noise_over_many_draws():
-    """The learner's setting (h_optimize="first") on 8 draws of the sine problem (seeds 0..7).
+@pytest.mark.parametrize("estimator, correlated, nlpd_wins, nlpd_margin", [
+    ("paper", 8, 0, 0.0), ("leverage", 7, 7, 0.03)])
+def test_h_optimize_first_tracks_noise_over_many_draws(estimator, correlated, nlpd_wins,
+                                                       nlpd_margin):
+    """h_optimize="first" (the learner's setting) on 8 draws of the sine problem (seeds 0..7).
 
-    Measured: correlation of fitted and true sd 0.955..0.995 on every draw; mean absolute
-    relative sd error below the homoscedastic GP's on 7 of 8; NLPD minus the standard GP's
-    -0.072..+0.014, mean -0.027 (lower on 5 of 8). Asserted with margin: correlation >= 0.9 on
-    all, the sd error beaten on >= 6 of 8, and a lower NLPD on average over the draws.
+    Measured, estimator="paper": correlation of fitted and true sd 0.955..0.995 on every draw;
+    mean absolute relative sd error below the homoscedastic GP's on 7 of 8; NLPD minus the
+    standard GP's -0.072..+0.014, mean -0.027 (lower on 5 of 8). estimator="leverage":
+    correlation 0.92..0.99 on 7 draws and 0.32 on seed 5 (its h-process found a short length
+    scale of higher evidence); sd error beaten on 8 of 8; NLPD lower on 8 of 8, by
+    0.003..0.097, mean 0.068. Asserted with margin: correlation >= 0.9 on `correlated` draws,
+    the sd error beaten on >= 6, NLPD lower on >= `nlpd_wins` and by more than `nlpd_margin`
+    on average.
     """
     x = np.linspace(0.05, 0.95, 181)[:, None]
     true_sd = x[:, 0] + 0.5
-    wins, nlpd_differences = 0, []
+    wins, correlations, nlpd_differences = 0, [], []
     for seed in range(8):
         rng = np.random.default_rng(seed)
         X, y = _sine_data(rng, 200)
         X_test, y_test = _sine_data(rng, 2000)
         gp = GP().fit(X, y)
-        hgp = HeteroscedasticGP(seed=seed, h_optimize="first").fit(X, y)
+        hgp = HeteroscedasticGP(seed=seed, h_optimize="first", estimator=estimator).fit(X, y)
         sd = np.sqrt(hgp.noise_variance(x))
-        assert np.corrcoef(sd, true_sd)[0, 1] >= 0.9
+        correlations.append(np.corrcoef(sd, true_sd)[0, 1])
         homoscedastic_sd = np.sqrt(gp.predict(x)[1] - gp.predict(x, noise=False)[1])
         wins += np.mean(np.abs(sd / true_sd - 1)) < np.mean(np.abs(homoscedastic_sd / true_sd - 1))
 
@@ -410,8 +422,10 @@ def test_h_optimize_first_tracks_noise_over_many_draws():
             return np.mean(0.5 * np.log(2 * np.pi * var) + 0.5 * (y_test - mean) ** 2 / var)
 
         nlpd_differences.append(nlpd(hgp) - nlpd(gp))
+    assert np.sum(np.array(correlations) >= 0.9) >= correlated, correlations
     assert wins >= 6
-    assert np.mean(nlpd_differences) < 0
+    assert np.sum(np.array(nlpd_differences) < 0) >= nlpd_wins, nlpd_differences
+    assert np.mean(nlpd_differences) < -nlpd_margin
     with pytest.raises(ValueError, match="h_optimize"):
         HeteroscedasticGP(h_optimize="never")
 
@@ -453,8 +467,9 @@ def test_heteroscedastic_optimizer_none_keeps_hyperparameters_and_makes_one_e_st
     X2, y2 = X[:45] + 0.05, y[:45] + 0.1 * rng.standard_normal(45)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ConvergenceWarning)
-        first = HeteroscedasticGP(seed=0, max_iter=5).fit(X, y)
-    fixed = HeteroscedasticGP(optimizer=None, seed=5, n_samples=30).fit(X2, y2, init=first)
+        first = HeteroscedasticGP(seed=0, max_iter=5, estimator="paper").fit(X, y)
+    fixed = HeteroscedasticGP(optimizer=None, seed=5, n_samples=30, estimator="paper").fit(
+        X2, y2, init=first)
     np.testing.assert_array_equal(fixed.f_hyperparameters_, first.f_hyperparameters_)
     np.testing.assert_array_equal(fixed.h_hyperparameters_, first.h_hyperparameters_)
     assert fixed.n_iter_ == 1 and fixed.converged_
@@ -482,7 +497,7 @@ def test_heteroscedastic_optimizer_none_keeps_hyperparameters_and_makes_one_e_st
     np.testing.assert_allclose(fixed.noise_variance(Xq), np.exp(mu_h) * y_std ** 2, rtol=1e-6)
 
     # a cold fit keeps the default start: unit length scales and signal, h noise sd 0.5
-    cold = HeteroscedasticGP(optimizer=None, seed=0).fit(X2, y2)
+    cold = HeteroscedasticGP(optimizer=None, seed=0, estimator="paper").fit(X2, y2)
     np.testing.assert_array_equal(cold.f_hyperparameters_, np.zeros((1, 3)))
     np.testing.assert_array_equal(cold.h_hyperparameters_, [[0.0, 0.0, 0.0, np.log(0.5)]])
     assert cold.n_iter_ == 1
@@ -532,7 +547,9 @@ def test_carried_search_reaches_the_full_searchs_evidence(n, max_iter):
     search="carried" is no worse than with search="full" (the previous code's L-BFGS-B per
     maximisation) by more than 1e-3. All outputs are noisy: on noise-free ones the optimum
     reached is path-dependent (docs/notes/refit-speed.md). At n = 200 the EM runs to Sec. 3.1's
-    rule (||delta theta_f|| < tol on every output) in both."""
+    rule (||delta theta_f|| < tol on every output) in both. estimator="paper": the searches
+    were compared on Alg. 1 (the leverage EM's slower contraction at n = 200, hundreds of
+    iterations, is about the estimator, not the search)."""
     rng = np.random.default_rng(n)
     X, Y = _bench_data(rng, n)
     X2, Y2 = _bench_data(rng, n)
@@ -541,9 +558,9 @@ def test_carried_search_reaches_the_full_searchs_evidence(n, max_iter):
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", ConvergenceWarning)
             cold = HeteroscedasticGP(seed=0, max_iter=max_iter, h_optimize="first",
-                                     search=search).fit(X, Y)
+                                     estimator="paper", search=search).fit(X, Y)
             warm = HeteroscedasticGP(seed=1, max_iter=max_iter, h_optimize="first",
-                                     search=search).fit(X2, Y2, init=cold)
+                                     estimator="paper", search=search).fit(X2, Y2, init=cold)
         lml[search] = (cold.log_marginal_likelihood() / n, warm.log_marginal_likelihood() / n)
         if max_iter == 1000:
             assert cold.converged_ and warm.converged_
@@ -578,3 +595,86 @@ def test_search_setting_is_checked_and_only_l_bfgs_b_with_h_first_carries():
     assert not cg._carries() and cg._f_curvature == [None]
     assert not HeteroscedasticGP(h_optimize="every")._carries()
     assert HeteroscedasticGP(h_optimize="first")._carries()
+
+
+# ------------------------------------------------------------------------------------------------
+# estimator="leverage": z without sampling, unbiased, with its known noise
+
+
+def test_leverage_moments_are_the_log_chi_square_ones_at_full_leverage_and_match_monte_carlo():
+    """b(1) = digamma(1/2) + log 2 and v(1) = pi^2 / 2 (the log-chi-square bias and variance),
+    b(0) = v(0) = 0, and at rho = 0.3, 0.9, 0.999 the Monte-Carlo mean and variance of
+    log(rho u^2 + 1 - rho) over 2e6 draws, within 5 standard errors (plus the 1e-3
+    interpolation error)."""
+    from scipy.special import digamma
+
+    b, v = leverage_moments(np.array([1.0, 0.0]))
+    assert b[0] == pytest.approx(digamma(0.5) + np.log(2.0), abs=1e-9)
+    assert v[0] == pytest.approx(np.pi ** 2 / 2, abs=1e-9)
+    assert b[1] == pytest.approx(0.0, abs=1e-12) and v[1] == pytest.approx(0.0, abs=1e-12)
+    u = np.random.default_rng(0).standard_normal(2_000_000)
+    for rho in (0.3, 0.9, 0.999):
+        logs = np.log(rho * u ** 2 + 1.0 - rho)
+        (b,), (v,) = leverage_moments(np.array([rho]))
+        se_mean = logs.std() / np.sqrt(u.size)
+        se_var = np.sqrt(np.mean((logs - logs.mean()) ** 4) - logs.var() ** 2) / np.sqrt(u.size)
+        assert abs(b - logs.mean()) < 5 * se_mean + 1e-3, rho
+        assert abs(v - logs.var()) < 5 * se_var + 1e-3, rho
+
+
+def test_leverage_e_step_is_the_exact_expectation_with_its_bias_removed():
+    """One E step from init (optimizer=None), recomputed with dense solves: w_i = (y_i -
+    mu_i)^2 + s_i^2, rho_i = 1 - s_i^2 / g_i, z_i = log w_i - b(rho_i) and the h-process
+    conditioned with the known noise v(rho_i); predict's noise is the log-normal mean."""
+    rng = np.random.default_rng(0)
+    X, y = _sine_data(rng, 80)
+    X2, y2 = X[:45] + 0.05, y[:45] + 0.1 * rng.standard_normal(45)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ConvergenceWarning)
+        first = HeteroscedasticGP(seed=0, max_iter=5).fit(X, y)
+    fixed = HeteroscedasticGP(optimizer=None, seed=5).fit(X2, y2, init=first)
+    x_mean, x_std, y_mean, y_std = X2.mean(0), X2.std(0), y2.mean(), y2.std()
+    A, ys = (X2 - x_mean) / x_std, (y2 - y_mean) / y_std
+    theta_f, theta_h = first.f_hyperparameters_[0], first.h_hyperparameters_[0]
+    g = np.maximum(first.noise_variance(X2) / y_std ** 2, 1e-8)
+    K = _dense_kernel(A, A, theta_f)
+    Ky = K + np.diag(g + 1e-10)
+    mean = K @ np.linalg.solve(Ky, ys)
+    latent = np.diag(K - K @ np.linalg.solve(Ky, K))
+    b, v = leverage_moments(1.0 - latent / g)
+    z = np.log((ys - mean) ** 2 + latent) - b
+    np.testing.assert_allclose(fixed.z_[:, 0], z, rtol=1e-6, atol=1e-6)
+    np.testing.assert_allclose(fixed.z_noise_[:, 0], np.maximum(v, 1e-6), rtol=1e-6, atol=1e-9)
+    np.testing.assert_array_equal(fixed.h_hyperparameters_[0, :2], theta_h[:2])
+    # Eq. 4 with the known noise v / z_std^2, and the log-normal mean at new inputs
+    z_mean, z_std = z.mean(), z.std()
+    zs = (z - z_mean) / z_std
+    Kh = _dense_kernel(A, A, theta_h) + np.diag(v / z_std ** 2 + 1e-10)
+    Xq = rng.uniform(0.0, 1.0, (20, 1))
+    B = (Xq - x_mean) / x_std
+    kq = _dense_kernel(A, B, theta_h)
+    mu_h = kq.T @ np.linalg.solve(Kh, zs)
+    var_h = np.exp(2 * theta_h[1]) - np.sum(kq * np.linalg.solve(Kh, kq), axis=0)
+    expected = np.exp(mu_h * z_std + z_mean + 0.5 * var_h * z_std ** 2) * y_std ** 2
+    np.testing.assert_allclose(fixed.noise_variance(Xq), expected, rtol=1e-5)
+    with pytest.raises(ValueError, match="estimator must be one of"):
+        HeteroscedasticGP(estimator="kersting")
+    with pytest.raises(ValueError, match="h_restarts"):
+        HeteroscedasticGP(h_restarts=-1)
+
+
+def test_h_restarts_apply_to_cold_fits_only():
+    """A warm fit starts its h-process from init's theta_h: h_restarts changes nothing there
+    (bit for bit), while a cold fit with restarts draws them from the seed."""
+    rng = np.random.default_rng(8)
+    X, y = _sine_data(rng, 80)
+    X2, y2 = _sine_data(rng, 80)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ConvergenceWarning)
+        cold = [HeteroscedasticGP(seed=0, max_iter=3, h_restarts=r).fit(X, y) for r in (0, 4)]
+        warm = [HeteroscedasticGP(seed=1, max_iter=3, h_restarts=r).fit(X2, y2, init=cold[0])
+                for r in (0, 4)]
+    np.testing.assert_array_equal(warm[0].h_hyperparameters_, warm[1].h_hyperparameters_)
+    np.testing.assert_array_equal(warm[0].predict(X)[1], warm[1].predict(X)[1])
+    assert cold[1].h_restarts == 4 and HeteroscedasticGP().h_restarts == 4
+    assert HeteroscedasticGP(estimator="paper").h_restarts == 0

@@ -239,18 +239,23 @@ def test_a_version_1_state_loads_and_warm_starts_without_curvature():
     L-BFGS-B, as a cold maximisation does, and equals one from the same model stripped of
     its curvatures."""
     X, Y = _data(0, **DATASETS["m3"])
-    state = _fit(HeteroscedasticGP(seed=0, max_iter=2, h_optimize="first"), X, Y).state()
+    state = _fit(HeteroscedasticGP(seed=0, max_iter=2, estimator="paper", h_optimize="first"),
+                 X, Y).state()
     assert np.any(state["f_curvature"]) and np.any(state["h_curvature"])  # something carried
-    old = {k: v for k, v in state.items() if k not in ("search", "f_curvature", "h_curvature")}
+    old = {k: v for k, v in state.items()
+           if k not in ("search", "estimator", "h_restarts", "f_curvature", "h_curvature",
+                        "z_noise")}
     old["version"] = 1
     restored = from_state(old)
-    assert restored.search == "carried"
+    assert (restored.search, restored.estimator, restored.h_restarts) == ("carried", "paper", 0)
     assert restored._f_curvature == [None] * 3 and restored._h_curvature == [None] * 3
     stripped = from_state({**state, "f_curvature": 0 * state["f_curvature"],
                            "h_curvature": 0 * state["h_curvature"]})
     X2, Y2 = _data(7, **DATASETS["m3"])
-    a = _fit(HeteroscedasticGP(seed=1, max_iter=2, h_optimize="first"), X2, Y2, init=restored)
-    b = _fit(HeteroscedasticGP(seed=1, max_iter=2, h_optimize="first"), X2, Y2, init=stripped)
+    a = _fit(HeteroscedasticGP(seed=1, max_iter=2, estimator="paper", h_optimize="first"), X2,
+             Y2, init=restored)
+    b = _fit(HeteroscedasticGP(seed=1, max_iter=2, estimator="paper", h_optimize="first"), X2,
+             Y2, init=stripped)
     Xq = np.random.default_rng(2).uniform(0.0, 9.0, (5, 3))
     _assert_identical(_observables(a, Xq), _observables(b, Xq))
     with pytest.raises(ValueError, match="version 1 has the key 'search'"):
