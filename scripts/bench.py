@@ -177,7 +177,8 @@ def _nlpd(mean, var, y):
 def _calibration_data(args):
     """(name, splits) pairs; each split is (X, y, X_test, y_test): the motorcycle data (ten
     90/10 splits), Goldberg's problem (200 training, 1000 test points per seed) and the
-    learner's usv transitions (fit on update k, score update k + 1, outputs x and y)."""
+    learner's usv and point transitions (a default run; fit on update k, score update k + 1,
+    the USBL-noisy outputs x and y)."""
     import pathlib
 
     from hetpg.pg import Config, Trainer
@@ -198,13 +199,15 @@ def _calibration_data(args):
             x = rng.uniform(0.0, 1.0, n)
             draws += [x[:, None], 2.0 * np.sin(2.0 * np.pi * x) + (x + 0.5) * rng.standard_normal(n)]
         goldberg.append(tuple(draws))
-    trainer = Trainer(Config(domain="usv", updates=3 if args.quick else 5))
-    logs = []
-    for _ in range(trainer.config.updates):
-        logs.append(trainer.step()[1])
-    usv = [(a.inputs(), a.targets("delta")[:, j], b.inputs(), b.targets("delta")[:, j])
-           for a, b in zip(logs, logs[1:]) for j in (0, 1)]
-    return [("mcycle", mcycle), ("goldberg", goldberg), ("usv x/y", usv)]
+    sets = [("mcycle", mcycle), ("goldberg", goldberg)]
+    for domain in ("usv", "point"):
+        trainer = Trainer(Config(domain=domain, updates=3 if args.quick else 5))
+        logs = [trainer.step()[1] for _ in range(trainer.config.updates)]
+        noisy = trainer.domain.position_index[:2]  # the USBL-measured outputs
+        sets.append((f"{domain} x/y", [
+            (a.inputs(), a.targets("delta")[:, j], b.inputs(), b.targets("delta")[:, j])
+            for a, b in zip(logs, logs[1:]) for j in noisy]))
+    return sets
 
 
 def bench_calibration(args):
