@@ -131,7 +131,8 @@ def bench_hetgp(args):
 
     Both searches (search="carried", the default, and "full", a full L-BFGS-B every
     maximisation, the reference) and both E-step settings (h_optimize="first", the learner's,
-    and "every"). Fits in LAPACK units (u, see _lapack_unit, measured in this run), with the
+    and "every"), with estimator="paper" (the learner's; the calibration section compares the
+    estimators). Fits in LAPACK units (u, see _lapack_unit, measured in this run), with the
     EM iterations and the evidence gradients per output that explain them.
     """
     rows = []
@@ -148,11 +149,11 @@ def bench_hetgp(args):
                     warnings.simplefilter("ignore", ConvergenceWarning)
                     cold, t_cold = _timed(lambda: HeteroscedasticGP(
                         seed=0, max_iter=args.het_max_iter, h_optimize=mode,
-                        search=search).fit(X, Y))
+                        search=search, estimator="paper").fit(X, Y))
                     counts["gradients"] = 0
                     warm, t_warm = _timed(lambda: HeteroscedasticGP(
                         seed=1, max_iter=args.het_max_iter, h_optimize=mode,
-                        search=search).fit(X2, Y2, init=cold))
+                        search=search, estimator="paper").fit(X2, Y2, init=cold))
                 lml = float(np.sum(warm.log_marginal_likelihood())) / n
                 reference = reference or (t_cold, t_warm, lml)
                 rows.append([str(n), mode, search, t_cold, t_cold / unit,

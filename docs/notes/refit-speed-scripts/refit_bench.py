@@ -111,7 +111,7 @@ def main():
                 warnings.simplefilter("ignore")
                 t0 = time.perf_counter()
                 new = mod.HeteroscedasticGP(n_samples=100, tol=1e-4, max_iter=args.max_iter,
-                                            seed=seed, h_optimize="first",
+                                            seed=seed, h_optimize="first", estimator="paper",
                                             **({"search": args.search} if args.search else {})
                                             ).fit(X, Y, init=model)
                 dt = time.perf_counter() - t0
