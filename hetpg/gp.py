@@ -651,8 +651,6 @@ class HeteroscedasticGP(_Standardised):
                      ("h_curvature", ("m", "d+2", "d+2"), "finite"),
                      ("z_noise", ("n", "m"), "nonnegative"))
     _STATE_SCALARS = (("n_iter", "int"), ("converged", "bool"))
-    _STATE_V1_DEFAULTS = ("search", "estimator", "h_restarts", "f_curvature", "h_curvature",
-                          "z_noise")  # keys version 1 lacks
 
     def __init__(self, n_samples=100, tol=1e-4, max_iter=1000, seed=None, optimizer="L-BFGS-B",
                  n_restarts=0, jitter=DEFAULT_JITTER, max_jitter=DEFAULT_MAX_JITTER,
@@ -1133,17 +1131,18 @@ def _upgraded_from_version_1(state, cls):
     curvature (zero matrices)."""
     state = {key: state[key] for key in state.keys()}
     if cls is HeteroscedasticGP:
-        for key in cls._STATE_V1_DEFAULTS:
-            if key in state:
-                raise ValueError(f"state of version 1 has the key {key!r} of version 2")
         try:
             m, p = np.shape(state["f_hyperparameters"])
+            n = np.shape(state["z"])[0]
         except (KeyError, ValueError):
             return state  # reported by the key checks that follow
-        n = np.shape(state["z"])[0] if "z" in state else 0
-        state.update(search="carried", estimator="paper", h_restarts=0,
+        added = dict(search="carried", estimator="paper", h_restarts=0,
                      f_curvature=np.zeros((m, p, p)), h_curvature=np.zeros((m, p + 1, p + 1)),
                      z_noise=np.zeros((n, m)))
+        for key in added:
+            if key in state:
+                raise ValueError(f"state of version 1 has the key {key!r} of version 2")
+        state.update(added)
     return state
 
 

@@ -231,7 +231,7 @@ def bench_calibration(args):
                 with warnings.catch_warnings():
                     warnings.simplefilter("ignore")
                     if make is None:
-                        model, t = _timed(lambda: hetGP())
+                        model = hetGP()
                         _, t = _timed(lambda: model.mle(X, y))
                         p = model.predict(X_test)
                         mean, var = p["mean"], p["sd2"] + p["nugs"]

@@ -458,6 +458,19 @@ def _dense_kernel(A, B, theta):
     return np.exp(2 * theta[d] - 0.5 * np.sum(diff ** 2, axis=-1))
 
 
+def _dense_training_posterior(init, X, y):
+    """The f posterior at the training inputs X, y that one E step from `init` (a fitted
+    HeteroscedasticGP, one output) sees, with dense solves in the standardised units: A, ys
+    (standardised X and y), init's theta_h, K_g's diagonal g, the latent mean and variance."""
+    A, ys = (X - X.mean(0)) / X.std(0), (y - y.mean()) / y.std()
+    theta_f, theta_h = init.f_hyperparameters_[0], init.h_hyperparameters_[0]
+    g = np.maximum(init.noise_variance(X) / y.std() ** 2, 1e-8)
+    K = _dense_kernel(A, A, theta_f)
+    Ky = K + np.diag(g + 1e-10)
+    return (A, ys, theta_h, g, K @ np.linalg.solve(Ky, ys),
+            np.diag(K - K @ np.linalg.solve(Ky, K)))
+
+
 def test_heteroscedastic_optimizer_none_keeps_hyperparameters_and_makes_one_e_step():
     """optimizer=None: theta_f and theta_h stay init's, and the noise function is that of one
     E step from init (Alg. 1 lines 4-7 and Eq. 4 recomputed with dense solves)."""
@@ -476,13 +489,8 @@ def test_heteroscedastic_optimizer_none_keeps_hyperparameters_and_makes_one_e_st
 
     # E step: samples of the Eq. 1 posterior at the training inputs under init's theta_f and K_g
     x_mean, x_std, y_mean, y_std = X2.mean(0), X2.std(0), y2.mean(), y2.std()
-    A, ys = (X2 - x_mean) / x_std, (y2 - y_mean) / y_std
-    theta_f, theta_h = first.f_hyperparameters_[0], first.h_hyperparameters_[0]
-    g = np.maximum(first.noise_variance(X2) / y_std ** 2, 1e-8)
-    K = _dense_kernel(A, A, theta_f)
-    Ky = K + np.diag(g + 1e-10)
-    mean = K @ np.linalg.solve(Ky, ys)
-    var = np.diag(K - K @ np.linalg.solve(Ky, K)) + g
+    A, ys, theta_h, g, mean, latent = _dense_training_posterior(first, X2, y2)
+    var = latent + g
     base = np.random.default_rng(5).standard_normal((1, 45, 30))[0]
     samples = mean[:, None] + np.sqrt(var)[:, None] * base
     z = np.log(np.mean(0.5 * (ys[:, None] - samples) ** 2, axis=1))
@@ -634,13 +642,7 @@ def test_leverage_e_step_is_the_exact_expectation_with_its_bias_removed():
         first = HeteroscedasticGP(seed=0, max_iter=5).fit(X, y)
     fixed = HeteroscedasticGP(optimizer=None, seed=5).fit(X2, y2, init=first)
     x_mean, x_std, y_mean, y_std = X2.mean(0), X2.std(0), y2.mean(), y2.std()
-    A, ys = (X2 - x_mean) / x_std, (y2 - y_mean) / y_std
-    theta_f, theta_h = first.f_hyperparameters_[0], first.h_hyperparameters_[0]
-    g = np.maximum(first.noise_variance(X2) / y_std ** 2, 1e-8)
-    K = _dense_kernel(A, A, theta_f)
-    Ky = K + np.diag(g + 1e-10)
-    mean = K @ np.linalg.solve(Ky, ys)
-    latent = np.diag(K - K @ np.linalg.solve(Ky, K))
+    A, ys, theta_h, g, mean, latent = _dense_training_posterior(first, X2, y2)
     b, v = leverage_moments(1.0 - latent / g)
     z = np.log((ys - mean) ** 2 + latent) - b
     np.testing.assert_allclose(fixed.z_[:, 0], z, rtol=1e-6, atol=1e-6)

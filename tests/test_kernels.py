@@ -192,13 +192,9 @@ def test_maximise_optimises_only_the_best_of_the_extra_starts(monkeypatch):
     assert len(starts) == 1 and np.array_equal(starts[0], good)
 
 
-def test_search_survives_points_that_cannot_be_factorised(monkeypatch):
-    # y of sd 100 puts the evidence optimum at log sigma_f ~ 4.6; make every K with
-    # log sigma_f > 1 fail, as far-out points of the box can. The search must back off and
-    # return a factorisable optimum, not raise.
-    rng = np.random.default_rng(0)
-    X = rng.uniform(-1, 1, (40, 2))
-    y = 100.0 * np.sin(2 * X[:, 0])
+def _fail_where_log_signal_exceeds_1(monkeypatch):
+    """Make every Cholesky factorisation with theta[2] (log sigma_f for d = 2) > 1 fail, as
+    far-out points of the box can."""
     real = kernels.cholesky
 
     def fragile(K, jitter, max_jitter, output, theta, diagonal=()):
@@ -207,6 +203,16 @@ def test_search_survives_points_that_cannot_be_factorised(monkeypatch):
         return real(K, jitter, max_jitter, output, theta, diagonal)
 
     monkeypatch.setattr(kernels, "cholesky", fragile)
+
+
+def test_search_survives_points_that_cannot_be_factorised(monkeypatch):
+    # y of sd 100 puts the evidence optimum at log sigma_f ~ 4.6; make every K with
+    # log sigma_f > 1 fail, as far-out points of the box can. The search must back off and
+    # return a factorisable optimum, not raise.
+    rng = np.random.default_rng(0)
+    X = rng.uniform(-1, 1, (40, 2))
+    y = 100.0 * np.sin(2 * X[:, 0])
+    _fail_where_log_signal_exceeds_1(monkeypatch)
     bounds = [(np.log(1e-3), np.log(1e5))] * 2 + [(np.log(1e-3), np.log(1e2)),
                                                    (np.log(1e-4), np.log(1e1))]
     theta, lml = Evidence(X, y, bounds).maximise(np.zeros(4))
@@ -289,14 +295,7 @@ def test_ascend_respects_the_box_and_survives_points_that_cannot_be_factorised(m
     rng = np.random.default_rng(0)
     X = rng.uniform(-1, 1, (40, 2))
     y = 100.0 * np.sin(2 * X[:, 0])
-    real = kernels.cholesky
-
-    def fragile(K, jitter, max_jitter, output, theta, diagonal=()):
-        if theta[2] > 1.0:
-            raise np.linalg.LinAlgError("not positive definite (test)")
-        return real(K, jitter, max_jitter, output, theta, diagonal)
-
-    monkeypatch.setattr(kernels, "cholesky", fragile)
+    _fail_where_log_signal_exceeds_1(monkeypatch)
     bounds = [(-1.0, 1.0), (-1.0, 1.0), (-7.0, 7.0), (-9.0, 2.0)]
     evidence = Evidence(X, y, bounds)
     start = np.array([0.0, 0.0, 0.5, -1.0])
