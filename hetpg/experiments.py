@@ -541,7 +541,7 @@ def _summarise_fig4(experiment, results):
     policies = plot.run_policies(folder)
     figure = plot.trajectories_figure(
         experiment.domain, policies,
-        title=f"{experiment.name}: {point.key}, true paths as the policy improves")
+        title=f"{experiment.name}: {point.key}\ntrue paths as the policy improves")
     written = plot.save_figure(figure, results / f"{experiment.name}.png")
     goal = domains.get(experiment.domain).goal[:2]
     metrics = runs.read_metrics(folder)
