@@ -400,12 +400,17 @@ def train_table(experiment, results):
         reached = [f for f in first if f is not None]
         final_mean, final_se = mean_and_se(final)
         to_goal_mean, to_goal_se = mean_and_se(reached)
+        final_distance = np.array([m["final_distance"][u] for m in metrics])
         row = dict(domain=experiment.domain, model=model, N=n, trials=len(points), updates=u,
                    initial_return=mean_and_se([m["true_return"][0] for m in metrics])[0],
                    final_return_mean=final_mean, final_return_se=final_se,
+                   final_return_median=float(np.median(final)),
                    final_closest_mean=mean_and_se([m["closest_distance"][u]
                                                    for m in metrics])[0],
-                   goal_radius=GOAL_RADIUS, reached_share=len(reached) / len(points),
+                   final_distance_median=float(np.median(final_distance)),
+                   goal_radius=GOAL_RADIUS,
+                   ends_in_region_share=float(np.mean(final_distance <= GOAL_RADIUS)),
+                   reached_share=len(reached) / len(points),
                    updates_to_goal_mean=to_goal_mean, updates_to_goal_se=to_goal_se,
                    converged_share=np.mean([converged(m["closest_distance"], u)
                                             for m in metrics]),
@@ -416,6 +421,37 @@ def train_table(experiment, results):
                        sum(np.nansum(m.get(c, [])) for c in
                            ("collect_time", "fit_time", "gradient_time")) for m in metrics])[0],
                    sweep_wall_seconds=wall, machine=machine)
+        rows.append(row)
+    return rows
+
+
+def trial_checkpoints(updates):
+    """The updates a per-trial table shows: 0, U/8, U/4, U/2, 3U/4 and U (rounded, each once;
+    0, 25, 50, 100, 150, 200 for U = 200)."""
+    return sorted({round(updates * f) for f in (0, 0.125, 0.25, 0.5, 0.75, 1)})
+
+
+def trials_table(experiment, results):
+    """One row per finished run of a training experiment: its true return at
+    ``trial_checkpoints(U)``, its evaluation's final and closest distance to the goal at U, when
+    it first came within GOAL_RADIUS (closest approach), whether it converged, its seconds."""
+    u = experiment.updates
+    rows = []
+    done = sorted(_finished(experiment.points, results), key=lambda p: (
+        MODELS.index(p.settings["model"]), p.settings["trajectories"], p.settings["seed"]))
+    for point in done:
+        m = runs.read_metrics(sweeps.results_folder(results, point))
+        m = {k: v[:u + 1] for k, v in m.items()}
+        row = dict(run=point.key, model=point.settings["model"],
+                   N=point.settings["trajectories"], trial=point.settings["seed"], updates=u)
+        row.update({f"return_at_{c}": float(m["true_return"][c]) for c in trial_checkpoints(u)})
+        first = first_in_region(m["closest_distance"])
+        row.update(final_distance=float(m["final_distance"][u]),
+                   closest_distance=float(m["closest_distance"][u]),
+                   first_in_region=math.nan if first is None else first,
+                   converged=int(converged(m["closest_distance"], u)),
+                   run_seconds=float(sum(np.nansum(m.get(c, [])) for c in
+                                         ("collect_time", "fit_time", "gradient_time"))))
         rows.append(row)
     return rows
 
@@ -475,7 +511,8 @@ def _nan(value):
 
 
 def summarise(experiment, results="results"):
-    """Writes results/<experiment>.csv and .png from the finished results; the paths written
+    """Writes results/<experiment>.csv (per model and N), for training experiments
+    <experiment>-trials.csv (per run), and .png from the finished results; the paths written
     ([] when nothing is finished yet)."""
     results = pathlib.Path(results)
     if experiment.figure == "fig4":
@@ -485,6 +522,9 @@ def summarise(experiment, results="results"):
     if not table:
         return []
     written = [write_table(results / f"{experiment.name}.csv", table)]
+    if experiment.figure != "fig3a":
+        written.append(write_table(results / f"{experiment.name}-trials.csv",
+                                   trials_table(experiment, results)))
     figure = (_model_error_figure if experiment.figure == "fig3a" else _learning_curves)(
         experiment, results)
     written += plot.save_figure(figure, results / f"{experiment.name}.png")

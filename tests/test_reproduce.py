@@ -126,7 +126,7 @@ def test_the_fig2_table_of_hand_made_runs(tmp_path):
     lines = (short / "metrics.csv").read_text().splitlines(keepends=True)
     (short / "metrics.csv").write_text("".join(lines[:-1]))
     written = experiments.summarise(experiment, results)
-    assert [p.name for p in written] == ["fig2-usv.csv", "fig2-usv.png"]
+    assert [p.name for p in written] == ["fig2-usv.csv", "fig2-usv-trials.csv", "fig2-usv.png"]
     with open(results / "fig2-usv.csv") as f:
         het_row, gp_row = list(csv.DictReader(f))
     # final returns -100, -200, -300: mean -200, sd 100, SE 100 / sqrt(3)
@@ -142,10 +142,26 @@ def test_the_fig2_table_of_hand_made_runs(tmp_path):
     assert float(het_row["converged_share"]) == pytest.approx(2 / 3)
     assert float(het_row["model_mse_mean"]) == pytest.approx(2.0)  # mse 1, 2, 3
     assert float(het_row["final_closest_mean"]) == pytest.approx((5 + 7 + 20) / 3)
+    assert float(het_row["final_return_median"]) == -200.0
+    # final distances (closest + 1 here) 6, 8, 21: median 8, two of three end within 10 m
+    assert float(het_row["final_distance_median"]) == 8.0
+    assert float(het_row["ends_in_region_share"]) == pytest.approx(2 / 3)
     assert float(het_row["run_seconds_mean"]) == pytest.approx(4 * 2.0)
     assert (gp_row["model"], gp_row["trials"]) == ("gp", "1")
     assert float(gp_row["final_return_mean"]) == -700.0 and gp_row["final_return_se"] == ""
     assert float(gp_row["reached_share"]) == 0.0 and gp_row["updates_to_goal_mean"] == ""
+    with open(results / "fig2-usv-trials.csv") as f:
+        trials = list(csv.DictReader(f))
+    # one row per finished run, het before gp, by trial; the cut-short gp run is left out
+    assert [r["run"] for r in trials] == [f"fig2-usv/usv-het-n5-t{t}" for t in range(3)] + [
+        "fig2-usv/usv-gp-n5-t0"]
+    assert experiments.trial_checkpoints(U) == [0, 1, 2, 3, 4]
+    assert experiments.trial_checkpoints(200) == [0, 25, 50, 100, 150, 200]
+    assert [float(trials[2][f"return_at_{u}"]) for u in range(U + 1)] == het[2][0]
+    assert [(r["first_in_region"], r["converged"], r["final_distance"], r["closest_distance"])
+            for r in trials] == [("2", "1", "6", "5"), ("3", "1", "8", "7"),
+                                 ("2", "0", "21", "20"), ("", "0", "51", "50")]
+    assert float(trials[0]["run_seconds"]) == pytest.approx(4 * 2.0)
 
 
 def test_the_fig3a_table_of_hand_made_model_tests(tmp_path):
