@@ -11,8 +11,9 @@
   Sources of every constant:
     mass 1 kg        arbitrary: the paper's point robot is kinematic; gear = mass / Delta.
     ctrlrange +-10   the paper leaves u unconstrained; a finite, wide range (+-10 m/s per 0.5 s
-                     step, 20 m/s^2) keeps dm_env's spec tools working and is never binding for
-                     the navigate task's policies.
+                     step, 20 m/s^2) keeps dm_env's spec tools working. The initial policy's
+                     actions stay below 1.3, but the heteroscedastic runs of Fig. 2 learn
+                     policies that saturate at +-10 (docs/results.md), so the bound does bind.
     noise            hetpg.usbl alpha_a = 1 m, alpha_x = 1e-4 m^-2 (Sec. 3.1).
   No joint damping, armature or friction, no contacts: nothing but the motors moves the robot. -->
 <mujoco model="point">
