@@ -359,7 +359,21 @@ class ProcessPool:
         return handle.result()
 
     def close(self, cancel=False):
-        self.executor.shutdown(wait=not cancel, cancel_futures=cancel)
+        """Waits for the running runs; `cancel` (an interrupted or failed sweep) stops them
+        now instead: the workers are terminated, and their runs resume from their checkpoints.
+        Without that, an interrupt delivered to the driver alone (``kill -INT``, a scheduler's
+        stop) would wait at exit for every running run to finish."""
+        if not cancel:
+            self.executor.shutdown(wait=True)
+            return
+        # ProcessPoolExecutor has no public way to stop running work before Python 3.14
+        # (terminate_workers); its process table is the documented-by-source way.
+        workers = list((getattr(self.executor, "_processes", None) or {}).values())
+        self.executor.shutdown(wait=False, cancel_futures=True)
+        for worker in workers:
+            worker.terminate()
+        for worker in workers:
+            worker.join(timeout=30)
 
 
 @contextlib.contextmanager

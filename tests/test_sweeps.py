@@ -180,6 +180,36 @@ def test_a_killed_driver_resumes_without_redoing_finished_runs(tmp_path):
         assert len(runs.read_metrics(sweeps.results_folder(results, point))["update"]) == 5
 
 
+def test_an_interrupt_to_the_driver_alone_stops_the_running_runs_now(tmp_path):
+    """SIGINT to the driver only (kill -INT, a scheduler's stop; not a terminal's Ctrl-C,
+    which reaches the workers too): it exits at once instead of waiting for the runs."""
+    results, work = tmp_path / "results", tmp_path / "runs"
+    args = [*QUICK, "--updates", "200", "--workers", "2", "--results", str(results),
+            "--work", str(work)]  # a 200-update quick run takes minutes
+    driver = subprocess.Popen([sys.executable, "-c", DRIVER, *args], stdout=subprocess.PIPE,
+                              stderr=subprocess.PIPE, text=True, cwd=OUTSIDE)
+    deadline = time.time() + 240
+    try:
+        while not any((work / p.key / runs.TRANSITIONS / "update-0001.npz").is_file()
+                      for p in quick_points()):
+            assert driver.poll() is None and time.time() < deadline, driver.communicate()
+            time.sleep(0.02)
+        workers = _descendants(driver.pid)
+        interrupted = time.time()
+        driver.send_signal(signal.SIGINT)
+        _, err = driver.communicate(timeout=60)
+        seconds = time.time() - interrupted
+    finally:
+        driver.kill()
+        driver.wait()
+    assert driver.returncode == 130 and "interrupted" in err, err
+    assert seconds < 30, f"the driver took {seconds:.0f} s to stop after SIGINT"
+    deadline = time.time() + 10
+    while _running(workers):
+        assert time.time() < deadline, f"workers {_running(workers)} outlived the interrupt"
+        time.sleep(0.1)
+
+
 def test_results_folders_are_replaced_whole_and_leftovers_removed(tmp_path):
     folder = tmp_path / "exp" / "run"
     sweeps.write_results(folder, {"a.txt": b"old", "b.txt": b"old"})
