@@ -393,8 +393,7 @@ def train_table(experiment, results):
     for (model, n), points in sorted(groups.items(), key=lambda item: (
             MODELS.index(item[0][0]), item[0][1])):
         u = experiment.updates
-        metrics = [runs.read_metrics(sweeps.results_folder(results, p)) for p in points]
-        metrics = [{k: v[:u + 1] for k, v in m.items()} for m in metrics]
+        metrics = [_metrics_to(results, p, u) for p in points]
         final = [m["true_return"][u] for m in metrics]
         first = [first_in_region(m["closest_distance"]) for m in metrics]
         reached = [f for f in first if f is not None]
@@ -417,9 +416,7 @@ def train_table(experiment, results):
                    model_mse_mean=_mean_over_updates(metrics, "model_mse"))
         row.update({f"mse_{v}": _mean_over_updates(metrics, f"mse_{v}") for v in names})
         row.update(em_iterations_mean=_mean_over_updates(metrics, "em_iterations"),
-                   run_seconds_mean=mean_and_se([
-                       sum(np.nansum(m.get(c, [])) for c in
-                           ("collect_time", "fit_time", "gradient_time")) for m in metrics])[0],
+                   run_seconds_mean=mean_and_se([_run_seconds(m) for m in metrics])[0],
                    sweep_wall_seconds=wall, machine=machine)
         rows.append(row)
     return rows
@@ -440,8 +437,7 @@ def trials_table(experiment, results):
     done = sorted(_finished(experiment.points, results), key=lambda p: (
         MODELS.index(p.settings["model"]), p.settings["trajectories"], p.settings["seed"]))
     for point in done:
-        m = runs.read_metrics(sweeps.results_folder(results, point))
-        m = {k: v[:u + 1] for k, v in m.items()}
+        m = _metrics_to(results, point, u)
         row = dict(run=point.key, model=point.settings["model"],
                    N=point.settings["trajectories"], trial=point.settings["seed"], updates=u)
         row.update({f"return_at_{c}": float(m["true_return"][c]) for c in trial_checkpoints(u)})
@@ -450,10 +446,21 @@ def trials_table(experiment, results):
                    closest_distance=float(m["closest_distance"][u]),
                    first_in_region=math.nan if first is None else first,
                    converged=int(converged(m["closest_distance"], u)),
-                   run_seconds=float(sum(np.nansum(m.get(c, [])) for c in
-                                         ("collect_time", "fit_time", "gradient_time"))))
+                   run_seconds=_run_seconds(m))
         rows.append(row)
     return rows
+
+
+def _metrics_to(results, point, updates):
+    """The metrics of finished run `point`, updates 0..`updates` (a run may have gone on)."""
+    metrics = runs.read_metrics(sweeps.results_folder(results, point))
+    return {k: v[:updates + 1] for k, v in metrics.items()}
+
+
+def _run_seconds(metrics):
+    """A run's collection, fit and gradient seconds, summed over its updates."""
+    return float(sum(np.nansum(metrics.get(c, [])) for c in
+                     ("collect_time", "fit_time", "gradient_time")))
 
 
 def _mean_over_updates(metrics, column):
@@ -534,10 +541,10 @@ def summarise(experiment, results="results"):
 def _learning_curves(experiment, results):
     panels = {}
     for point in _finished(experiment.points, results):
-        metrics = runs.read_metrics(sweeps.results_folder(results, point))
+        metrics = _metrics_to(results, point, experiment.updates)
         key = (experiment.domain, point.settings["trajectories"])
         panels.setdefault(key, {}).setdefault(point.settings["model"], []).append(
-            metrics["true_return"][:experiment.updates + 1])
+            metrics["true_return"])
     panels = {k: {m: np.stack(c) for m, c in v.items()} for k, v in panels.items()}
     log = experiment.figure == "fig3b"
     title = (f"{experiment.name}: true return, mean ± 1 s.d. over trials"

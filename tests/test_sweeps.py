@@ -195,15 +195,18 @@ def test_an_interrupt_to_the_driver_alone_stops_the_running_runs_now(tmp_path):
             assert driver.poll() is None and time.time() < deadline, driver.communicate()
             time.sleep(0.02)
         workers = _descendants(driver.pid)
-        interrupted = time.time()
         driver.send_signal(signal.SIGINT)
-        _, err = driver.communicate(timeout=60)
-        seconds = time.time() - interrupted
+        _, err = driver.communicate(timeout=60)  # waiting for the runs would take minutes
     finally:
         driver.kill()
         driver.wait()
     assert driver.returncode == 130 and "interrupted" in err, err
-    assert seconds < 30, f"the driver took {seconds:.0f} s to stop after SIGINT"
+    # It stopped the runs part-way rather than waiting for them: none finished.
+    for point in quick_points():
+        assert not sweeps.results_folder(results, point).exists(), point.key
+        metrics = work / point.key / runs.METRICS
+        if metrics.is_file():
+            assert len(runs.read_metrics(work / point.key)["update"]) < 201, point.key
     deadline = time.time() + 10
     while _running(workers):
         assert time.time() < deadline, f"workers {_running(workers)} outlived the interrupt"
