@@ -184,8 +184,9 @@ def test_an_interrupt_to_the_driver_alone_stops_the_running_runs_now(tmp_path):
     """SIGINT to the driver only (kill -INT, a scheduler's stop; not a terminal's Ctrl-C,
     which reaches the workers too): it exits at once instead of waiting for the runs."""
     results, work = tmp_path / "results", tmp_path / "runs"
-    args = [*QUICK, "--updates", "200", "--workers", "2", "--results", str(results),
-            "--work", str(work)]  # a 200-update quick run takes minutes
+    updates = 200  # a 200-update quick run takes minutes
+    args = [*QUICK, "--updates", str(updates), "--workers", "2", "--results", str(results),
+            "--work", str(work)]
     driver = subprocess.Popen([sys.executable, "-c", DRIVER, *args], stdout=subprocess.PIPE,
                               stderr=subprocess.PIPE, text=True, cwd=OUTSIDE)
     deadline = time.time() + 240
@@ -206,7 +207,7 @@ def test_an_interrupt_to_the_driver_alone_stops_the_running_runs_now(tmp_path):
         assert not sweeps.results_folder(results, point).exists(), point.key
         metrics = work / point.key / runs.METRICS
         if metrics.is_file():
-            assert len(runs.read_metrics(work / point.key)["update"]) < 201, point.key
+            assert len(runs.read_metrics(work / point.key)["update"]) < updates + 1, point.key
     deadline = time.time() + 10
     while _running(workers):
         assert time.time() < deadline, f"workers {_running(workers)} outlived the interrupt"
