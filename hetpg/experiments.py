@@ -146,6 +146,20 @@ def _experiment(figure, domain, quick, trials, updates, trajectories):
     return Experiment(figure, domain, name, points, u)
 
 
+def covering(experiment, quick=False):
+    """`experiment` with the points of its figure's whole grid (``PAPER``, or ``QUICK`` when
+    `quick`, at the experiment's U) added after its own: the tables of a sweep run on part of a
+    grid (fewer trials, some N) then cover every finished run of the experiment, not that part
+    alone. Fig. 4 shows one chosen run and is returned as it is."""
+    if experiment.figure == "fig4":
+        return experiment
+    (whole,) = build(experiment.figure, experiment.domain, quick=quick,
+                     updates=experiment.updates)
+    own = {p.key for p in experiment.points}
+    return dataclasses.replace(experiment, points=experiment.points + [
+        p for p in whole.points if p.key not in own])
+
+
 def points_of(experiments):
     """The points of `experiments`, each once (fig4 shares its point with fig2)."""
     unique = {}

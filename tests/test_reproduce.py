@@ -89,9 +89,10 @@ def test_paper_and_quick_grids():
 U = 4
 
 
-def make_run(folder, model, trial, returns, closest, mse):
+def make_run(folder, model, trial, returns, closest, mse, trajectories=5):
     """A finished run as hetpg.runs writes it, with chosen numbers (no training)."""
-    config = Config(domain="usv", model=model, trajectories=5, updates=U, seed=trial).resolved()
+    config = Config(domain="usv", model=model, trajectories=trajectories, updates=U,
+                    seed=trial).resolved()
     write_config(folder, config)
     rows = [dict(update=0, true_return=returns[0], final_distance=closest[0] + 1,
                  closest_distance=closest[0])]
@@ -162,6 +163,30 @@ def test_the_fig2_table_of_hand_made_runs(tmp_path):
             for r in trials] == [("2", "1", "6", "5"), ("3", "1", "8", "7"),
                                  ("2", "0", "21", "20"), ("", "0", "51", "50")]
     assert float(trials[0]["run_seconds"]) == pytest.approx(4 * 2.0)
+
+
+def test_a_sweep_of_part_of_a_grid_tabulates_every_finished_run(tmp_path, capsys):
+    # finished: het N = 5 trials 0-2 and het N = 10 trial 0; the command asks for N = 5 trial 0
+    results = tmp_path / "results"
+    for trial in range(3):
+        make_run(results / "fig2-usv" / f"usv-het-n5-t{trial}", "het", trial,
+                 [-900, -500, -300, -200, -100 * (trial + 1)], [50.0] * (U + 1), mse=1.0)
+    make_run(results / "fig2-usv" / "usv-het-n10-t0", "het", 0, [-900, -400, -300, -200, -50],
+             [50.0] * (U + 1), mse=1.0, trajectories=10)
+    assert reproduce.main(["fig2", "--domain", "usv", "--updates", str(U), "--trials", "1",
+                           "--trajectories", "5", "--aggregate-only", "--results",
+                           str(results), "--work", str(tmp_path / "w")]) == 0
+    with open(results / "fig2-usv.csv") as f:
+        rows = [(r["model"], r["N"], r["trials"], float(r["final_return_mean"]))
+                for r in csv.DictReader(f)]
+    assert rows == [("het", "5", "3", -200.0), ("het", "10", "1", -50.0)]
+    with open(results / "fig2-usv-trials.csv") as f:
+        assert len(list(csv.DictReader(f))) == 4
+    # the library call tabulates the experiment it is given: the part alone
+    (part,) = experiments.build("fig2", "usv", trials=1, updates=U, trajectories=[5])
+    experiments.summarise(part, results)
+    with open(results / "fig2-usv.csv") as f:
+        assert [r["trials"] for r in csv.DictReader(f)] == ["1"]
 
 
 def test_the_fig3a_table_of_hand_made_model_tests(tmp_path):

@@ -139,7 +139,9 @@ def main(argv=None):
         failed = bool(report.failed)
     for experiment in built:
         try:
-            written = experiments.summarise(experiment, args.results)
+            # the tables cover the experiment's every finished run, not only this grid's part
+            written = experiments.summarise(experiments.covering(experiment, args.quick),
+                                            args.results)
         except (sweeps.SweepError, ValueError, OSError) as error:
             p.exit(1, f"{p.prog}: error: {experiment.name}: {error}\n")
         if written:
