@@ -101,9 +101,11 @@ def experiment_name(figure, domain, quick=False):
     return f"{figure}-{domain}" + ("-quick" if quick else "")
 
 
-def build(figure, domain=None, quick=False, trials=None, updates=None, trajectories=None):
+def build(figure, domain=None, quick=False, trials=None, updates=None, trajectories=None,
+          models=None):
     """The experiments of `figure` (one per domain; `domain` picks one), at the paper's scale or
-    `quick`, with trials, U or the N values overridden when given."""
+    `quick`, with trials, U, the N values or the models (of ``hetpg.pg.MODELS``) overridden when
+    given."""
     checks.choice("figure", figure, FIGURES)
     names = FIGURE_DOMAINS[figure]
     if domain is not None:
@@ -117,10 +119,19 @@ def build(figure, domain=None, quick=False, trials=None, updates=None, trajector
         trajectories = tuple(checks.positive_int("trajectories", n) for n in trajectories)
         if not trajectories:
             raise checks.SettingError("trajectories", "at least one N", trajectories)
-    return [_experiment(figure, d, quick, trials, updates, trajectories) for d in names]
+    if models is not None:
+        models = tuple(checks.choice("models", m, MODELS) for m in models)
+        if not models:
+            raise checks.SettingError("models", "at least one model", models)
+        if figure == "fig4" and models != ("het",):
+            raise checks.SettingError("models", "het for fig4 (it shows a het run)",
+                                      list(models))
+    models = [m for m in MODELS if m in models] if models else list(MODELS)
+    return [_experiment(figure, d, quick, trials, updates, trajectories, models)
+            for d in names]
 
 
-def _experiment(figure, domain, quick, trials, updates, trajectories):
+def _experiment(figure, domain, quick, trials, updates, trajectories, models):
     name = experiment_name(figure, domain, quick)
     if figure == "fig4":
         scale = (QUICK if quick else PAPER)["fig2"]
@@ -138,18 +149,18 @@ def _experiment(figure, domain, quick, trials, updates, trajectories):
     ns = trajectories or scale.trajectories
     count = trials or scale.trials
     if figure == "fig3a":
-        points = sweeps.grid(name, [domain], MODELS, ns, count, task=ModelErrorTask,
+        points = sweeps.grid(name, [domain], models, ns, count, task=ModelErrorTask,
                              **scale.fixed)
         return Experiment(figure, domain, name, points)
     u = updates or scale.updates
-    points = sweeps.grid(name, [domain], MODELS, ns, count, updates=u, **scale.fixed)
+    points = sweeps.grid(name, [domain], models, ns, count, updates=u, **scale.fixed)
     return Experiment(figure, domain, name, points, u)
 
 
 def covering(experiment, quick=False):
     """`experiment` with the points of its figure's whole grid (``PAPER``, or ``QUICK`` when
     `quick`, at the experiment's U) added after its own: the tables of a sweep run on part of a
-    grid (fewer trials, some N) then cover every finished run of the experiment, not that part
+    grid (fewer trials, some N, one model) then cover every finished run of the experiment, not that part
     alone. Fig. 4 shows one chosen run and is returned as it is."""
     if experiment.figure == "fig4":
         return experiment

@@ -31,6 +31,8 @@ ROOT = pathlib.Path(__file__).resolve().parent.parent
     (["fig4", "--trajectories", "5", "10"],
      "argument --trajectories: expected one N for fig4 (it shows one run)"),
     (["fig2", "--domain", "auv"], "argument --domain: invalid choice: 'auv'"),
+    (["fig2", "--models", "het", "lgp"], "argument --models: invalid choice: 'lgp'"),
+    (["fig4", "--models", "gp"], "argument --models: expected het for fig4 (it shows a het run)"),
     (["fig3b", "--domain", "usv"], "unrecognized arguments: --domain usv"),
     (["fig2", "--ray", "not an address"],
      "argument --ray: expected 'auto', HOST:PORT or ray://HOST:PORT (port 1-65535), got "
@@ -76,6 +78,10 @@ def test_paper_and_quick_grids():
     (fig3b,) = experiments.build("fig3b", updates=50)
     assert {(p.settings["trajectories"], p.settings["horizon"], p.settings["updates"])
             for p in fig3b.points} == {(5, 100, 50)}
+    (gp_only,) = experiments.build("fig3b", models=["gp"])
+    assert [p.key for p in gp_only.points] == [f"fig3b-auv/auv-gp-n5-t{t}" for t in range(10)]
+    assert [p.key for p in experiments.covering(gp_only).points] == [
+        p.key for p in gp_only.points] + [f"fig3b-auv/auv-het-n5-t{t}" for t in range(10)]
     (fig4,) = experiments.build("fig4", "usv")
     assert [p.key for p in fig4.points] == ["fig2-usv/usv-het-n10-t0"]
     quick = experiments.build("fig2", quick=True)

@@ -19,6 +19,7 @@ import pathlib
 import sys
 
 from hetpg import checks, cli, experiments, sweeps
+from hetpg.pg import MODELS
 
 LOCAL = "local"  # --ray without an address
 
@@ -50,6 +51,8 @@ def parser():
                        help="U of the training runs (fig2, fig3b, fig4)")
     scale.add_argument("--trajectories", type=cli.positive_int, nargs="+", default=None,
                        metavar="N", help="the values of N")
+    scale.add_argument("--models", nargs="+", choices=MODELS, default=None, metavar="MODEL",
+                       help=f"the models, of {', '.join(MODELS)} (default: both)")
     where = common.add_argument_group("where")
     where.add_argument("--workers", type=cli.positive_int, default=None,
                        help="local pool processes (default: the machine's cores; 1 runs in "
@@ -105,7 +108,7 @@ def build_experiments(args):
     for figure in figures:
         built += experiments.build(figure, getattr(args, "domain", None), quick=args.quick,
                                    trials=args.trials, updates=args.updates,
-                                   trajectories=args.trajectories)
+                                   trajectories=args.trajectories, models=args.models)
     return built
 
 
