@@ -160,8 +160,8 @@ def _experiment(figure, domain, quick, trials, updates, trajectories, models):
 def covering(experiment, quick=False):
     """`experiment` with the points of its figure's whole grid (``PAPER``, or ``QUICK`` when
     `quick`, at the experiment's U) added after its own: the tables of a sweep run on part of a
-    grid (fewer trials, some N, one model) then cover every finished run of the experiment, not that part
-    alone. Fig. 4 shows one chosen run and is returned as it is."""
+    grid (fewer trials, some N, one model) then cover every finished run of the experiment, not
+    that part alone. Fig. 4 shows one chosen run and is returned as it is."""
     if experiment.figure == "fig4":
         return experiment
     (whole,) = build(experiment.figure, experiment.domain, quick=quick,

@@ -171,7 +171,7 @@ def test_the_fig2_table_of_hand_made_runs(tmp_path):
     assert float(trials[0]["run_seconds"]) == pytest.approx(4 * 2.0)
 
 
-def test_a_sweep_of_part_of_a_grid_tabulates_every_finished_run(tmp_path, capsys):
+def test_a_sweep_of_part_of_a_grid_tabulates_every_finished_run(tmp_path):
     # finished: het N = 5 trials 0-2 and het N = 10 trial 0; the command asks for N = 5 trial 0
     results = tmp_path / "results"
     for trial in range(3):
