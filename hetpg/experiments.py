@@ -573,7 +573,7 @@ def _learning_curves(experiment, results):
     panels = {k: {m: np.stack(c) for m, c in v.items()} for k, v in panels.items()}
     log = experiment.figure == "fig3b"
     title = (f"{experiment.name}: true return, mean ± 1 s.d. over trials"
-             + (" (log scale of the cost, −return)" if log else ""))
+             + ("\n(log scale of the cost, −return)" if log else ""))
     return plot.learning_curves_from_arrays(panels, band="std", title=title,
                                             yscale="log" if log else "linear")
 

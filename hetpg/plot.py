@@ -96,7 +96,8 @@ def learning_curves_from_arrays(panels, band="std", title=None, yscale="linear")
     if not panels:
         raise ValueError("panels: expected at least one (domain, N) panel")
     keys = sorted(panels, key=lambda k: (k[0], k[1]))
-    fig, axes = plt.subplots(1, len(keys), figsize=(4.2 * len(keys), 3.4), squeeze=False,
+    # A lone panel gets 6 in, so that a two-line title fits over it.
+    fig, axes = plt.subplots(1, len(keys), figsize=(max(4.2 * len(keys), 6.0), 3.4), squeeze=False,
                              sharey=len({k[0] for k in keys}) == 1)
     for ax, key in zip(axes[0], keys):
         domain, n = key
