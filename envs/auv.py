@@ -11,8 +11,9 @@ or inf raises ValueError. Body-frame dynamics (models/auv.xml, hetpg.hydrodynami
 Terminal surge speed at u_f = 0.5 is about 0.33 m/s: over T = 100 steps of 0.2 s the vehicle
 covers a few metres of the 131 m to the goal, which is why the paper's Fig. 3b shows both models
 doing poorly; the vehicle is not retuned to hide that.
-Observations: ``usbl`` (3), ``orientation`` (roll, pitch, yaw), ``body_velocity`` (u, v, w) and
-``body_rates`` (p, q, r), the last three noise free (AHRS and DVL).
+Observations: ``usbl`` (3), ``orientation`` (roll, pitch, yaw; yaw continuous over the episode,
+not wrapped, like the USV's heading), ``body_velocity`` (u, v, w) and ``body_rates`` (p, q, r),
+the last three noise free (AHRS and DVL).
 """
 
 import mujoco
@@ -58,6 +59,11 @@ def euler_from_quat(quat):
     return np.array([roll, pitch, yaw])
 
 
+def wrap_angle(angle):
+    """`angle` [rad] wrapped to [-pi, pi)."""
+    return (np.asarray(angle) + np.pi) % (2 * np.pi) - np.pi
+
+
 def quat_from_euler(roll, pitch, yaw):
     """Unit quaternion (w, x, y, z) of ZYX Euler angles."""
     cr, sr = np.cos(roll / 2), np.sin(roll / 2)
@@ -78,9 +84,34 @@ class Physics(common.Physics):
         """True position (x, y, z) of the body frame [m]."""
         return self.named.data.qpos["root"][:3].copy()
 
+    def reset(self, *args, **kwargs):
+        self._yaw = None  # the next orientation() starts from the quaternion's yaw
+        super().reset(*args, **kwargs)
+
     def orientation(self):
-        """Roll, pitch, yaw [rad]."""
-        return euler_from_quat(self.named.data.qpos["root"][3:7])
+        """Roll, pitch, yaw [rad]; yaw is continuous over an episode, not wrapped to (-pi, pi].
+
+        The quaternion's yaw is unwrapped against the yaw last read or set (``set_yaw``): the
+        nearest equivalent angle to it. A yaw that jumps by 2 pi when the vehicle turns through
+        south-west would be a step in the learner's yaw targets that no smooth model fits (and
+        that the heteroscedastic GP would take for noise); the USV's heading, a hinge angle, is
+        continuous too. Read it at least every half turn (the task does, every control step).
+        """
+        roll, pitch, yaw = euler_from_quat(self.named.data.qpos["root"][3:7])
+        reference = getattr(self, "_yaw", None)
+        if reference is not None:
+            yaw = reference + wrap_angle(yaw - reference)
+        self._yaw = yaw
+        return np.array([roll, pitch, yaw])
+
+    def copy(self, share_model=False):
+        copied = super().copy(share_model=share_model)
+        copied._yaw = getattr(self, "_yaw", None)
+        return copied
+
+    def set_yaw(self, yaw):
+        """Makes `yaw` (any real angle) the reference that ``orientation`` unwraps against."""
+        self._yaw = float(yaw)
 
     def rotation(self):
         """Body-to-world rotation matrix (3, 3)."""
@@ -121,6 +152,7 @@ class Navigate(common.Navigate):
         rotation = np.empty(9)
         mujoco.mju_quat2Mat(rotation, quat)
         physics.named.data.qvel["root"] = np.concatenate([rotation.reshape(3, 3) @ velocity, rates])
+        physics.set_yaw(euler[2])
 
     def get_observation(self, physics):
         return self.observation(

@@ -333,6 +333,31 @@ def test_auv_matches_paper_ode(seed, hold):
     np.testing.assert_array_less(relative_channels, [0.05, 0.05, 0.25, 0.05, 0.05])
 
 
+def test_auv_yaw_is_continuous_through_a_turn_past_south_west():
+    """From yaw pi - 0.1 with the heading acceleration held at +0.5, the vehicle turns through
+    +-pi (steady r ~ 0.093 rad/s): the observed and the true yaw follow the ODE's continuous yaw
+    (measured error 1.8e-5 rad) instead of jumping to -pi, and the next episode starts at the
+    start's yaw again."""
+    env = envs.load("auv", "navigate", task_kwargs={"random": 0})
+    env.reset()
+    start = np.array(auv.Navigate.START)
+    start[[5, 11]] = np.pi - 0.1, 0.09
+    with env.physics.reset_context():
+        env.task.set_state(env.physics, start)
+    actions = np.tile([0.0, 0.0, 0.5], (20, 1))
+    observed, true = [], []
+    for action in actions:
+        ts = env.step(action)
+        observed.append(ts.observation["orientation"][2])
+        true.append(env.physics.state()[5])
+    reference = _auv_reference(start, actions)[1:, 3]
+    assert reference[-1] > np.pi + 0.2  # the turn does pass through +-pi
+    np.testing.assert_allclose(observed, reference, rtol=0, atol=1e-3)
+    np.testing.assert_array_equal(observed, true)
+    ts = env.reset()
+    assert ts.observation["orientation"][2] == auv.Navigate.START[5]
+
+
 @pytest.mark.parametrize(
     "name, change",
     [
