@@ -8,7 +8,8 @@
 
 ``build`` makes an experiment's points (``hetpg.sweeps``); ``summarise`` reads its finished
 results (``results/<experiment>/``, never the work directories, so a fresh clone can do it) and
-writes ``results/<experiment>.csv`` and ``results/<experiment>.png``. Quick experiments
+writes ``results/<experiment>.csv`` and ``results/<experiment>.png``; ``markdown`` formats those
+CSVs as the Markdown tables of docs/results.md. Quick experiments
 (``quick=True``: a few runs of a few updates with cheap model settings) are named
 ``<experiment>-quick`` so that they never mix with the paper-scale ones.
 
@@ -626,3 +627,116 @@ def _summarise_fig4(experiment, results):
                          path_final_distance=float(distance[-1]),
                          path_closest_distance=float(distance.min())))
     return [write_table(results / f"{experiment.name}.csv", rows)] + written
+
+
+# -- Markdown (the tables of docs/results.md) ----------------------------------------------------
+
+
+def markdown(experiment, results="results"):
+    """`experiment`'s tables as Markdown, read from the CSVs ``summarise`` wrote
+    (results/<experiment>.csv and, for training experiments, -trials.csv): what
+    docs/results.md shows. "" when there is no table yet."""
+    results = pathlib.Path(results)
+    path = results / f"{experiment.name}.csv"
+    if not path.is_file():
+        return ""
+    rows = _read_table(path)
+    if experiment.figure == "fig3a":
+        return _model_error_markdown(rows, domains.get(experiment.domain))
+    if experiment.figure == "fig4":
+        return _markdown_table(
+            ["policy", "update", "true return", "final distance [m]", "closest approach [m]"],
+            [[r["policy"], r["update"], _number(r["true_return"], "{:.0f}"),
+              _number(r["path_final_distance"], "{:.1f}"),
+              _number(r["path_closest_distance"], "{:.1f}")] for r in rows])
+    return (_train_markdown(rows) + "\n\n"
+            + _trials_markdown(_read_table(results / f"{experiment.name}-trials.csv")))
+
+
+def _read_table(path):
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def _markdown_table(header, rows):
+    lines = ["| " + " | ".join(header) + " |", "| " + " | ".join(["---"] * len(header)) + " |"]
+    return "\n".join(lines + ["| " + " | ".join(map(str, row)) + " |" for row in rows])
+
+
+def _number(cell, fmt):
+    """A CSV cell formatted with `fmt`; "-" when blank (NaN)."""
+    return "-" if cell in ("", None) else fmt.format(float(cell))
+
+
+def _mean_se(mean, se, fmt):
+    return _number(mean, fmt) + ("" if se in ("", None) else " ± " + _number(se, fmt))
+
+
+def _of(share, n):
+    """"k / n" of a share of n trials."""
+    return "-" if share in ("", None) else f"{round(float(share) * int(n))} / {n}"
+
+
+def _train_markdown(rows):
+    radius = _number(rows[0]["goal_radius"], "{:g}")
+    return _markdown_table(
+        ["model", "N", "trials", "initial return", "final return, mean ± se", "median",
+         "final closest approach [m], mean", f"came within {radius} m",
+         "updates until then, mean ± se", "converged", "run s"],
+        [[r["model"], r["N"], r["trials"], _number(r["initial_return"], "{:.0f}"),
+          _mean_se(r["final_return_mean"], r["final_return_se"], "{:.0f}"),
+          _number(r["final_return_median"], "{:.0f}"), _number(r["final_closest_mean"], "{:.1f}"),
+          _of(r["reached_share"], r["trials"]),
+          _mean_se(r["updates_to_goal_mean"], r["updates_to_goal_se"], "{:.1f}"),
+          _of(r["converged_share"], r["trials"]), _number(r["run_seconds_mean"], "{:.0f}")]
+         for r in rows])
+
+
+def _trials_markdown(rows):
+    checkpoints = [c[len("return_at_"):] for c in rows[0] if c.startswith("return_at_")]
+    return _markdown_table(
+        ["model", "N", "trial", "true return after " + " / ".join(checkpoints),
+         "closest approach at U [m]", "first in the goal region (update)", "converged",
+         "run s"],
+        [[r["model"], r["N"], r["trial"],
+          " / ".join(_number(r[f"return_at_{c}"], "{:.0f}") for c in checkpoints),
+          _number(r["closest_distance"], "{:.1f}"), _number(r["first_in_region"], "{:.0f}"),
+          "yes" if r["converged"] == "1" else "no", _number(r["run_seconds"], "{:.0f}")]
+         for r in rows])
+
+
+def _model_error_markdown(rows, domain):
+    """Per N, the models side by side (horizontal rollout MSE, EM iterations), then the rollout
+    MSE of every state variable per model and N."""
+    models = [m for m in MODELS if any(r["model"] == m for r in rows)]
+    by = {(r["model"], int(r["N"])): r for r in rows}
+    with_em = [m for m in models if any(by[k]["em_iterations_mean"] for k in by if k[0] == m)]
+    header = ["N"]
+    for m in models:
+        header += [f"{m}: horizontal MSE, mean ± se", f"{m}: median"]
+    for m in with_em:
+        header += [f"{m}: EM iterations, mean (max)", f"{m}: fits under 10 iterations"]
+    header += [f"{m}: fit s" for m in models]
+    table = []
+    for n in sorted({n for _, n in by}):
+        row, cells = [n], {m: by.get((m, n)) for m in models}
+        for m in models:
+            r = cells[m]
+            row += (["-", "-"] if r is None else
+                    [_mean_se(r["horizontal_mse_mean"], r["horizontal_mse_se"], "{:.3g}"),
+                     _number(r["horizontal_mse_median"], "{:.3g}")])
+        for m in with_em:
+            r = cells[m]
+            row += (["-", "-"] if r is None else
+                    [f"{_number(r['em_iterations_mean'], '{:.0f}')} "
+                     f"({_number(r['em_iterations_max'], '{:.0f}')})",
+                     _of(r["em_under_10_share"], r["trials"])])
+        row += [_number(cells[m]["fit_seconds_mean"], "{:.1f}") if cells[m] else "-"
+                for m in models]
+        table.append(row)
+    names = domain.state_names
+    per_variable = _markdown_table(
+        ["model", "N", "trials"] + [f"{v}: rollout MSE" for v in names],
+        [[r["model"], r["N"], r["trials"]]
+         + [_number(r[f"rollout_mse_{v}_mean"], "{:.2g}") for v in names] for r in rows])
+    return _markdown_table(header, table) + "\n\n" + per_variable

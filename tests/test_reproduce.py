@@ -169,9 +169,16 @@ def test_the_fig2_table_of_hand_made_runs(tmp_path):
             for r in trials] == [("2", "1", "6", "5"), ("3", "1", "8", "7"),
                                  ("2", "0", "21", "20"), ("", "0", "51", "50")]
     assert float(trials[0]["run_seconds"]) == pytest.approx(4 * 2.0)
+    # the docs' Markdown tables show the same numbers (SE 100 / sqrt(3) = 57.7; closest 32 / 3)
+    text = experiments.markdown(experiment, results)
+    assert ("| het | 5 | 3 | -900 | -200 ± 58 | -200 | 10.7 | 3 / 3 | 2.3 ± 0.3 | 2 / 3 | 8 |"
+            in text)
+    assert "| gp | 5 | 1 | -900 | -700 | -700 | 50.0 | 0 / 1 | - | 0 / 1 | 8 |" in text
+    assert "true return after 0 / 1 / 2 / 3 / 4 |" in text
+    assert "| het | 5 | 2 | -900 / -700 / -500 / -400 / -300 | 20.0 | 2 | no | 8 |" in text
 
 
-def test_a_sweep_of_part_of_a_grid_tabulates_every_finished_run(tmp_path):
+def test_a_sweep_of_part_of_a_grid_tabulates_every_finished_run(tmp_path, capsys):
     # finished: het N = 5 trials 0-2 and het N = 10 trial 0; the command asks for N = 5 trial 0
     results = tmp_path / "results"
     for trial in range(3):
@@ -180,8 +187,9 @@ def test_a_sweep_of_part_of_a_grid_tabulates_every_finished_run(tmp_path):
     make_run(results / "fig2-usv" / "usv-het-n10-t0", "het", 0, [-900, -400, -300, -200, -50],
              [50.0] * (U + 1), mse=1.0, trajectories=10)
     assert reproduce.main(["fig2", "--domain", "usv", "--updates", str(U), "--trials", "1",
-                           "--trajectories", "5", "--aggregate-only", "--results",
+                           "--trajectories", "5", "--aggregate-only", "--markdown", "--results",
                            str(results), "--work", str(tmp_path / "w")]) == 0
+    assert "| het | 10 | 1 | -900 | -50 | -50 |" in capsys.readouterr().out  # --markdown
     with open(results / "fig2-usv.csv") as f:
         rows = [(r["model"], r["N"], r["trials"], float(r["final_return_mean"]))
                 for r in csv.DictReader(f)]
@@ -225,6 +233,12 @@ def test_the_fig3a_table_of_hand_made_model_tests(tmp_path):
     assert float(row["em_iterations_mean"]) == 10.0 and float(row["em_iterations_max"]) == 12
     assert float(row["em_under_10_share"]) == 0.5
     assert rows[("gp", "1")]["em_iterations_mean"] == ""
+    # Markdown: per N both models side by side (het's EM 8 and 12: mean 10, max 12, 1 of 2
+    # under 10), then each variable's rollout MSE (het N = 3: x (4 + 2t) / 3 -> mean 5 / 3)
+    text = experiments.markdown(experiment, results)
+    assert "| 3 | 1.33 ± 0.333 | 1.33 | 1.33 ± 0.333 | 1.33 | 10 (12) | 1 / 2 | 1.0 | 1.0 |" in text
+    assert "| 1 | 4 ± 1 | 4 | 4 ± 1 | 4 | 10 (12) | 1 / 2 | 1.0 | 1.0 |" in text
+    assert "| het | 3 | 2 | 1.7 | 0.17 | 1 | 0.083 |" in text
 
 
 def test_fig4_draws_a_fig2_runs_policy_history(tmp_path):
@@ -239,6 +253,8 @@ def test_fig4_draws_a_fig2_runs_policy_history(tmp_path):
         rows = list(csv.DictReader(f))
     assert [r["policy"] for r in rows][0] == "initial" and rows[-1]["update"] == str(U)
     assert [float(r["true_return"]) for r in rows][-1] == -100.0
+    text = experiments.markdown(experiment, results).splitlines()
+    assert text[2].startswith("| initial | 0 | -900 |") and f"| {U} | -100 |" in text[-1]
 
 
 # -- the model test (Sec. 3.2) --------------------------------------------------------------------

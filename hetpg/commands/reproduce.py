@@ -70,6 +70,9 @@ def parser():
     where.add_argument("--aggregate-only", action="store_true",
                        help="run nothing: tables and figures from what --results holds")
     where.add_argument("--no-progress", action="store_true", help="no progress bar")
+    where.add_argument("--markdown", action="store_true",
+                       help="print each experiment's tables as Markdown (as docs/results.md "
+                            "shows them), from its CSVs")
     sub = p.add_subparsers(dest="figure", required=True, metavar="{fig2,fig3a,fig3b,fig4,all}")
     for figure, text in (("fig2", "learning curves of point and usv"),
                          ("fig3a", "model error against N (Sec. 3.2)"),
@@ -151,6 +154,8 @@ def main(argv=None):
             print(f"{experiment.name}: wrote " + ", ".join(str(w) for w in written))
         else:
             print(f"{experiment.name}: no finished runs yet in {args.results}")
+        if args.markdown and written:
+            print(f"\n{experiments.markdown(experiment, args.results)}\n")
     return 1 if failed else 0
 
 
