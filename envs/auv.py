@@ -85,7 +85,8 @@ class Physics(common.Physics):
         return self.named.data.qpos["root"][:3].copy()
 
     def reset(self, *args, **kwargs):
-        self._yaw = None  # the next orientation() starts from the quaternion's yaw
+        """dm_control's reset; the next ``orientation`` starts from the quaternion's yaw."""
+        self._yaw = None
         super().reset(*args, **kwargs)
 
     def orientation(self):
@@ -93,9 +94,11 @@ class Physics(common.Physics):
 
         The quaternion's yaw is unwrapped against the yaw last read or set (``set_yaw``): the
         nearest equivalent angle to it. A yaw that jumps by 2 pi when the vehicle turns through
-        south-west would be a step in the learner's yaw targets that no smooth model fits (and
-        that the heteroscedastic GP would take for noise); the USV's heading, a hinge angle, is
+        west would be a step in the learner's yaw targets that no smooth model fits (and that
+        the heteroscedastic GP would take for noise); the USV's heading, a hinge angle, is
         continuous too. Read it at least every half turn (the task does, every control step).
+        The reference is not part of ``get_state`` / ``set_state`` nor of a pickle: after
+        restoring a state from elsewhere, ``set_yaw`` the yaw it had.
         """
         roll, pitch, yaw = euler_from_quat(self.named.data.qpos["root"][3:7])
         reference = getattr(self, "_yaw", None)
@@ -105,6 +108,7 @@ class Physics(common.Physics):
         return np.array([roll, pitch, yaw])
 
     def copy(self, share_model=False):
+        """dm_control's copy, with the yaw reference."""
         copied = super().copy(share_model=share_model)
         copied._yaw = getattr(self, "_yaw", None)
         return copied

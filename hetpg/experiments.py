@@ -9,9 +9,9 @@
 ``build`` makes an experiment's points (``hetpg.sweeps``); ``summarise`` reads its finished
 results (``results/<experiment>/``, never the work directories, so a fresh clone can do it) and
 writes ``results/<experiment>.csv`` and ``results/<experiment>.png``; ``markdown`` formats those
-CSVs as the Markdown tables of docs/results.md. Quick experiments
-(``quick=True``: a few runs of a few updates with cheap model settings) are named
-``<experiment>-quick`` so that they never mix with the paper-scale ones.
+CSVs as Markdown tables for docs/results.md. Quick experiments (``quick=True``: a few runs of a
+few updates with cheap model settings) are named ``<experiment>-quick`` so that they never mix
+with the paper-scale ones.
 
 Goal region (the tables' "reached" and "converged"): the evaluation episode's closest true
 approach to the goal is within ``GOAL_RADIUS`` = 10 m (``closest_distance`` in metrics.csv; the
@@ -633,9 +633,9 @@ def _summarise_fig4(experiment, results):
 
 
 def markdown(experiment, results="results"):
-    """`experiment`'s tables as Markdown, read from the CSVs ``summarise`` wrote
-    (results/<experiment>.csv and, for training experiments, -trials.csv): what
-    docs/results.md shows. "" when there is no table yet."""
+    """`experiment`'s tables as Markdown (for docs/results.md), read from the CSVs ``summarise``
+    wrote: results/<experiment>.csv and, for training experiments, -trials.csv when it is
+    there. "" when there is no table yet."""
     results = pathlib.Path(results)
     path = results / f"{experiment.name}.csv"
     if not path.is_file():
@@ -649,8 +649,9 @@ def markdown(experiment, results="results"):
             [[r["policy"], r["update"], _number(r["true_return"], "{:.0f}"),
               _number(r["path_final_distance"], "{:.1f}"),
               _number(r["path_closest_distance"], "{:.1f}")] for r in rows])
-    return (_train_markdown(rows) + "\n\n"
-            + _trials_markdown(_read_table(results / f"{experiment.name}-trials.csv")))
+    trials = results / f"{experiment.name}-trials.csv"
+    return _train_markdown(rows) + (
+        "\n\n" + _trials_markdown(_read_table(trials)) if trials.is_file() else "")
 
 
 def _read_table(path):
@@ -664,8 +665,11 @@ def _markdown_table(header, rows):
 
 
 def _number(cell, fmt):
-    """A CSV cell formatted with `fmt`; "-" when blank (NaN)."""
-    return "-" if cell in ("", None) else fmt.format(float(cell))
+    """A CSV cell formatted with `fmt`; "-" when blank (NaN); never "-0"."""
+    if cell in ("", None):
+        return "-"
+    text = fmt.format(float(cell))
+    return text[1:] if text.startswith("-") and not text.strip("-0.") else text
 
 
 def _mean_se(mean, se, fmt):
@@ -673,7 +677,7 @@ def _mean_se(mean, se, fmt):
 
 
 def _of(share, n):
-    """"k / n" of a share of n trials."""
+    """The count "k / n" of a share of n trials."""
     return "-" if share in ("", None) else f"{round(float(share) * int(n))} / {n}"
 
 
@@ -727,7 +731,7 @@ def _model_error_markdown(rows, domain):
                      _number(r["horizontal_mse_median"], "{:.3g}")])
         for m in with_em:
             r = cells[m]
-            row += (["-", "-"] if r is None else
+            row += (["-", "-"] if r is None or not r["em_iterations_mean"] else
                     [f"{_number(r['em_iterations_mean'], '{:.0f}')} "
                      f"({_number(r['em_iterations_max'], '{:.0f}')})",
                      _of(r["em_under_10_share"], r["trials"])])

@@ -333,7 +333,7 @@ def test_auv_matches_paper_ode(seed, hold):
     np.testing.assert_array_less(relative_channels, [0.05, 0.05, 0.25, 0.05, 0.05])
 
 
-def test_auv_yaw_is_continuous_through_a_turn_past_south_west():
+def test_auv_yaw_is_continuous_through_a_turn_past_west():
     """From yaw pi - 0.1 with the heading acceleration held at +0.5, the vehicle turns through
     +-pi (steady r ~ 0.093 rad/s): the observed and the true yaw follow the ODE's continuous yaw
     (measured error 1.8e-5 rad) instead of jumping to -pi, and the next episode starts at the
@@ -354,6 +354,9 @@ def test_auv_yaw_is_continuous_through_a_turn_past_south_west():
     assert reference[-1] > np.pi + 0.2  # the turn does pass through +-pi
     np.testing.assert_allclose(observed, reference, rtol=0, atol=1e-3)
     np.testing.assert_array_equal(observed, true)
+    assert env.physics.copy().orientation()[2] == observed[-1]
+    env.physics.reset()  # a bare reset forgets the turn: the quaternion's yaw again
+    assert -np.pi <= env.physics.orientation()[2] < np.pi
     ts = env.reset()
     assert ts.observation["orientation"][2] == auv.Navigate.START[5]
 

@@ -176,6 +176,8 @@ def test_the_fig2_table_of_hand_made_runs(tmp_path):
     assert "| gp | 5 | 1 | -900 | -700 | -700 | 50.0 | 0 / 1 | - | 0 / 1 | 8 |" in text
     assert "true return after 0 / 1 / 2 / 3 / 4 |" in text
     assert "| het | 5 | 2 | -900 / -700 / -500 / -400 / -300 | 20.0 | 2 | no | 8 |" in text
+    (results / "fig2-usv-trials.csv").unlink()  # without the per-run CSV: the table alone
+    assert experiments.markdown(experiment, results) == text.split("\n\n")[0]
 
 
 def test_a_sweep_of_part_of_a_grid_tabulates_every_finished_run(tmp_path, capsys):
@@ -208,9 +210,13 @@ def test_the_fig3a_table_of_hand_made_model_tests(tmp_path):
     results = tmp_path / "results"
     names = domains.get("point").state_names
     for point in experiment.points:
-        t, n = point.settings["seed"], point.settings["trajectories"]
+        t, n, gp = (point.settings["seed"], point.settings["trajectories"],
+                    point.settings["model"] == "gp")
+        if gp and n == 3:
+            continue  # the gp's N = 3 tests have not run
         base = {"x": 4.0 + 2 * t, "x_dot": 0.5, "y": 2.0 + 2 * t, "y_dot": 0.25}
-        em = None if point.settings["model"] == "gp" else [8, 12][t]
+        base = {k: v * (2 if gp else 1) for k, v in base.items()}
+        em = None if gp else [8, 12][t]
         result = dict(format=experiments.ModelErrorTask.FORMAT,
                       version=experiments.ModelErrorTask.VERSION, settings=point.settings,
                       state_names=list(names), n_train=20 * n, fit_seconds=1.0,
@@ -234,11 +240,13 @@ def test_the_fig3a_table_of_hand_made_model_tests(tmp_path):
     assert float(row["em_under_10_share"]) == 0.5
     assert rows[("gp", "1")]["em_iterations_mean"] == ""
     # Markdown: per N both models side by side (het's EM 8 and 12: mean 10, max 12, 1 of 2
-    # under 10), then each variable's rollout MSE (het N = 3: x (4 + 2t) / 3 -> mean 5 / 3)
+    # under 10; gp's errors twice het's; no gp at N = 3), then each variable's rollout MSE
+    # (het N = 3: x (4 + 2t) / 3 -> mean 5 / 3; gp N = 1: x 2 (4 + 2t) -> mean 10)
     text = experiments.markdown(experiment, results)
-    assert "| 3 | 1.33 ± 0.333 | 1.33 | 1.33 ± 0.333 | 1.33 | 10 (12) | 1 / 2 | 1.0 | 1.0 |" in text
-    assert "| 1 | 4 ± 1 | 4 | 4 ± 1 | 4 | 10 (12) | 1 / 2 | 1.0 | 1.0 |" in text
+    assert "| 1 | 4 ± 1 | 4 | 8 ± 2 | 8 | 10 (12) | 1 / 2 | 1.0 | 1.0 |" in text
+    assert "| 3 | 1.33 ± 0.333 | 1.33 | - | - | 10 (12) | 1 / 2 | 1.0 | - |" in text
     assert "| het | 3 | 2 | 1.7 | 0.17 | 1 | 0.083 |" in text
+    assert "| gp | 1 | 2 | 10 | 1 | 6 | 0.5 |" in text
 
 
 def test_fig4_draws_a_fig2_runs_policy_history(tmp_path):

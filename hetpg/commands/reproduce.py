@@ -71,8 +71,8 @@ def parser():
                        help="run nothing: tables and figures from what --results holds")
     where.add_argument("--no-progress", action="store_true", help="no progress bar")
     where.add_argument("--markdown", action="store_true",
-                       help="print each experiment's tables as Markdown (as docs/results.md "
-                            "shows them), from its CSVs")
+                       help="print each experiment's tables as Markdown (for docs/results.md), "
+                            "from its CSVs")
     sub = p.add_subparsers(dest="figure", required=True, metavar="{fig2,fig3a,fig3b,fig4,all}")
     for figure, text in (("fig2", "learning curves of point and usv"),
                          ("fig3a", "model error against N (Sec. 3.2)"),
@@ -148,14 +148,15 @@ def main(argv=None):
             # the tables cover the experiment's every finished run, not only this grid's part
             written = experiments.summarise(experiments.covering(experiment, args.quick),
                                             args.results)
+            tables = experiments.markdown(experiment, args.results) if args.markdown else ""
         except (sweeps.SweepError, ValueError, OSError) as error:
             p.exit(1, f"{p.prog}: error: {experiment.name}: {error}\n")
         if written:
             print(f"{experiment.name}: wrote " + ", ".join(str(w) for w in written))
         else:
             print(f"{experiment.name}: no finished runs yet in {args.results}")
-        if args.markdown and written:
-            print(f"\n{experiments.markdown(experiment, args.results)}\n")
+        if written and tables:
+            print(f"\n{tables}\n")
     return 1 if failed else 0
 
 
