@@ -187,8 +187,12 @@ def test_an_interrupt_to_the_driver_alone_stops_the_running_runs_now(tmp_path):
     updates = 200  # a 200-update quick run takes minutes
     args = [*QUICK, "--updates", str(updates), "--workers", "2", "--results", str(results),
             "--work", str(work)]
+    # A shell's background job (`cmd &` without job control) starts with SIGINT ignored, and
+    # Python then keeps it ignored: the driver gets the default disposition back, so that it
+    # turns SIGINT into KeyboardInterrupt however pytest was started.
     driver = subprocess.Popen([sys.executable, "-c", DRIVER, *args], stdout=subprocess.PIPE,
-                              stderr=subprocess.PIPE, text=True, cwd=OUTSIDE)
+                              stderr=subprocess.PIPE, text=True, cwd=OUTSIDE,
+                              preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     deadline = time.time() + 240
     try:
         while not any((work / p.key / runs.TRANSITIONS / "update-0001.npz").is_file()
