@@ -80,6 +80,8 @@ def quat_from_euler(roll, pitch, yaw):
 class Physics(common.Physics):
     """Physics of the AUV."""
 
+    _yaw = None  # the yaw reference of ``orientation``; None: the quaternion's own yaw
+
     def position(self):
         """True position (x, y, z) of the body frame [m]."""
         return self.named.data.qpos["root"][:3].copy()
@@ -101,16 +103,15 @@ class Physics(common.Physics):
         restoring a state from elsewhere, ``set_yaw`` the yaw it had.
         """
         roll, pitch, yaw = euler_from_quat(self.named.data.qpos["root"][3:7])
-        reference = getattr(self, "_yaw", None)
-        if reference is not None:
-            yaw = reference + wrap_angle(yaw - reference)
+        if self._yaw is not None:
+            yaw = self._yaw + wrap_angle(yaw - self._yaw)
         self._yaw = yaw
         return np.array([roll, pitch, yaw])
 
     def copy(self, share_model=False):
         """dm_control's copy, with the yaw reference."""
         copied = super().copy(share_model=share_model)
-        copied._yaw = getattr(self, "_yaw", None)
+        copied._yaw = self._yaw
         return copied
 
     def set_yaw(self, yaw):
