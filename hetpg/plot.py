@@ -199,7 +199,9 @@ def model_test_from_arrays(errors, em_iterations=None, title=None,
     if not errors:
         raise ValueError("errors: expected at least one model")
     panels = 2 if em_iterations else 1
-    fig, axes = plt.subplots(1, panels, figsize=(6.0 + 3.2 * (panels - 1), 4.0), squeeze=False,
+    legend_rows = max(len(labels) for labels in errors.values())  # one column per model
+    fig, axes = plt.subplots(1, panels, figsize=(6.0 + 3.2 * (panels - 1),
+                                                 3.6 + 0.16 * legend_rows), squeeze=False,
                              gridspec_kw={"width_ratios": [2, 1][:panels]})
     ax = axes[0][0]
     styles = {"het": "-", "gp": "--"}
@@ -225,7 +227,10 @@ def model_test_from_arrays(errors, em_iterations=None, title=None,
     ax.set_ylabel(ylabel)
     ax.xaxis.set_major_locator(matplotlib.ticker.MaxNLocator(integer=True))
     ax.grid(alpha=0.3, which="both")
-    ax.legend(fontsize="x-small", ncol=1 + (len(errors) > 1))
+    # Below the panel, so that no curve is hidden (the AUV has 8 state variables per model);
+    # handles long enough to show the dashes.
+    ax.legend(fontsize="x-small", ncol=1 + (len(errors) > 1), loc="upper center",
+              bbox_to_anchor=(0.5, -0.16), handlelength=3.5, frameon=False)
     if em_iterations:
         em_ax = axes[0][1]
         for model, (n, mean) in sorted(em_iterations.items()):
