@@ -34,7 +34,10 @@ beacon, where the USBL noise explodes, can outweigh all the others),
 ``rollout_mse_<variable>_mean`` / ``_se`` (against the true test trajectory),
 ``one_step_mse_<variable>_mean``, ``em_iterations_mean`` / ``_max``, ``em_under_10_share``
 (the paper: "most of the time ... less than 10 iterations"), ``em_converged_share`` (the
-tolerance met within max_iter), ``fit_seconds_mean``.
+tolerance met within max_iter), ``fit_seconds_mean``, and ``no_change_horizontal_mse_mean`` /
+``_se``: the reference of a model that predicts no change (``NoChange``: the rollout stays at
+the true start), on the same trials' test trajectories. Those are regenerated from their seeds
+(``random_policy_data`` is deterministic), so the reference needs no stored file.
 """
 
 import csv
@@ -232,6 +235,27 @@ def trajectory_errors(model, log, target="delta"):
     return dict(rollout=np.mean((predicted - log.true_next) ** 2, axis=0),
                 rollout_observed=np.mean((predicted - log.next_states) ** 2, axis=0),
                 one_step=np.mean((one_step - log.true_next) ** 2, axis=0))
+
+
+class NoChange:
+    """The reference model of the Fig. 3a table: it predicts a zero change of every variable,
+    so its rollout stays at the test trajectory's true start (what ``trajectory_errors`` of a
+    model that learnt nothing but the mean of zero would score)."""
+
+    def __init__(self, n_outputs):
+        self.n_outputs = n_outputs
+
+    def predict(self, X):
+        zeros = np.zeros((np.asarray(X).shape[0], self.n_outputs))
+        return zeros, zeros
+
+
+def no_change_errors(domain, seed, horizon=20):
+    """``trajectory_errors`` of ``NoChange`` on trial `seed`'s test trajectory (the one
+    ``model_test`` tests every N and model of that trial on): a dict of (n,) arrays."""
+    spec = domains.get(domain)
+    test = random_policy_data(spec, 1, seed, horizon, stream=1)
+    return trajectory_errors(NoChange(len(spec.state_names)), test)
 
 
 def model_test(domain, model, trajectories, seed, horizon=20, tol=1e-4, max_iter=1000,
@@ -507,6 +531,16 @@ def model_error_table(experiment, results):
         key = (point.settings["model"], point.settings["trajectories"])
         groups.setdefault(key, []).append(
             ModelErrorTask.read(sweeps.results_folder(results, point)))
+    references = {}  # (seed, horizon) -> the NoChange reference's horizontal rollout MSE
+
+    def reference(settings):
+        key = (settings["seed"], settings.get("horizon", 20))
+        if key not in references:
+            errors = no_change_errors(experiment.domain, *key)["rollout"]
+            references[key] = float(np.mean([errors[domain.state_names.index(v)]
+                                             for v in horizontal]))
+        return references[key]
+
     rows = []
     for (model, n), results_ in sorted(groups.items(), key=lambda item: (
             MODELS.index(item[0][0]), item[0][1])):
@@ -530,7 +564,9 @@ def model_error_table(experiment, results):
                    em_under_10_share=(float(np.mean(em[np.isfinite(em)] < 10))
                                       if np.any(np.isfinite(em)) else math.nan),
                    em_converged_share=float(np.mean(converged_)) if converged_ else math.nan,
-                   fit_seconds_mean=mean_and_se([r["fit_seconds"] for r in results_])[0],
+                   fit_seconds_mean=mean_and_se([r["fit_seconds"] for r in results_])[0])
+        mean, se = mean_and_se([reference(r["settings"]) for r in results_])
+        row.update(no_change_horizontal_mse_mean=mean, no_change_horizontal_mse_se=se,
                    sweep_wall_seconds=wall, machine=machine)
         rows.append(row)
     return rows
@@ -600,8 +636,12 @@ def _model_error_figure(experiment, results):
         if model == "het":
             em[model] = (ns, np.array([r["em_iterations_mean"] for r in rows]))
     trials = max(r["trials"] for r in table)
+    first = [r for r in table if r["model"] == table[0]["model"]]  # every model's trials alike
+    references = {"horizontal position, no-change reference": (
+        np.array([r["N"] for r in first], dtype=np.float64),
+        np.array([r["no_change_horizontal_mse_mean"] for r in first]))}
     return plot.model_test_from_arrays(
-        errors, em_iterations=em or None,
+        errors, em_iterations=em or None, references=references,
         title=f"{experiment.name}: rollout MSE against the true test trajectory "
               f"(T = {table[0]['horizon']}, mean ± s.e. over up to {trials} trials)")
 
@@ -715,7 +755,7 @@ def _model_error_markdown(rows, domain):
     models = [m for m in MODELS if any(r["model"] == m for r in rows)]
     by = {(r["model"], int(r["N"])): r for r in rows}
     with_em = [m for m in models if any(by[k]["em_iterations_mean"] for k in by if k[0] == m)]
-    header = ["N"]
+    header = ["N", "no-change reference: horizontal MSE, mean ± se"]
     for m in models:
         header += [f"{m}: horizontal MSE, mean ± se", f"{m}: median"]
     for m in with_em:
@@ -723,7 +763,10 @@ def _model_error_markdown(rows, domain):
     header += [f"{m}: fit s" for m in models]
     table = []
     for n in sorted({n for _, n in by}):
-        row, cells = [n], {m: by.get((m, n)) for m in models}
+        cells = {m: by.get((m, n)) for m in models}
+        first = next(r for r in cells.values() if r is not None)
+        row = [n, _mean_se(first.get("no_change_horizontal_mse_mean", math.nan),
+                           first.get("no_change_horizontal_mse_se", math.nan), "{:.3g}")]
         for m in models:
             r = cells[m]
             row += (["-", "-"] if r is None else

@@ -20,6 +20,7 @@ import pathlib
 
 import matplotlib
 import matplotlib.colors
+import matplotlib.lines
 import matplotlib.pyplot as plt
 import matplotlib.ticker
 import numpy as np
@@ -188,24 +189,28 @@ def model_error_from_arrays(n_trajectories, errors, state_names, title=None):
 
 
 def model_test_from_arrays(errors, em_iterations=None, title=None,
-                           ylabel="rollout MSE vs true trajectory"):
+                           ylabel="rollout MSE vs true trajectory", references=None):
     """Fig. 3a from a model test (Sec. 3.2): error against the training trajectories N.
 
     errors: {model: {label: (N (K,), mean (K,), se (K,))}} — the first label of each model is
     the horizontal position (red), the others other state variables (shades of blue); solid
     het, dashed gp, a band of one standard error. em_iterations: {model: (N (K,), mean EM
     iterations (K,))} adds a second panel (the tolerance's iteration count, Sec. 3.2).
+    references: {label: (N (K,), mean (K,))}, grey dotted lines (a reference model's error).
     """
     if not errors:
         raise ValueError("errors: expected at least one model")
     panels = 2 if em_iterations else 1
-    legend_rows = max(len(labels) for labels in errors.values())  # one column per model
+    references = references or {}
+    columns = {model: [] for model in sorted(errors)}  # legend: one column per model
+    last = list(columns)[-1]
+    legend_rows = max(len(errors[m]) + len(references) * (m == last) for m in columns)
     fig, axes = plt.subplots(1, panels, figsize=(6.0 + 3.2 * (panels - 1),
                                                  3.6 + 0.16 * legend_rows), squeeze=False,
                              gridspec_kw={"width_ratios": [2, 1][:panels]})
     ax = axes[0][0]
     styles = {"het": "-", "gp": "--"}
-    for model in sorted(errors):
+    for model in columns:
         labels = list(errors[model])
         blues = plt.get_cmap("Blues")(np.linspace(0.45, 0.95, max(len(labels) - 1, 1)))
         for k, label in enumerate(labels):
@@ -217,20 +222,32 @@ def model_test_from_arrays(errors, em_iterations=None, title=None,
                 continue  # predicted exactly: nothing to show on a log axis
             order = np.argsort(n)
             colour = "tab:red" if k == 0 else blues[k - 1]
-            ax.plot(n[order], mean[order], styles.get(model, ":"), marker="o", markersize=3,
-                    color=colour, label=f"{label} ({MODEL_LABELS.get(model, model)})")
+            (line,) = ax.plot(n[order], mean[order], styles.get(model, ":"), marker="o",
+                              markersize=3, color=colour,
+                              label=f"{label} ({MODEL_LABELS.get(model, model)})")
+            columns[model].append(line)
             low = np.where(mean - se > 0, mean - se, np.nan)[order]
             ax.fill_between(n[order], low, (mean + np.nan_to_num(se))[order], color=colour,
                             alpha=0.15, linewidth=0)
+    for label, (n, mean) in references.items():
+        n, mean = np.asarray(n, dtype=np.float64), np.asarray(mean, dtype=np.float64)
+        order = np.argsort(n)
+        (line,) = ax.plot(n[order], mean[order], ":", color="0.35", linewidth=1.5, label=label)
+        columns[last].append(line)
     ax.set_yscale("log")
     ax.set_xlabel("training trajectories N")
     ax.set_ylabel(ylabel)
     ax.xaxis.set_major_locator(matplotlib.ticker.MaxNLocator(integer=True))
     ax.grid(alpha=0.3, which="both")
-    # Below the panel, so that no curve is hidden (the AUV has 8 state variables per model);
+    # Below the panel, so that no curve is hidden (the AUV has 8 state variables per model),
+    # one column per model (padded with blank entries; the legend fills column by column);
     # handles long enough to show the dashes.
-    ax.legend(fontsize="x-small", ncol=1 + (len(errors) > 1), loc="upper center",
-              bbox_to_anchor=(0.5, -0.16), handlelength=3.5, frameon=False)
+    rows = max(len(c) for c in columns.values())
+    blank = matplotlib.lines.Line2D([], [], linestyle="none", label=" ")
+    handles = [h for c in columns.values() for h in c + [blank] * (rows - len(c))]
+    ax.legend(handles=handles, labels=[h.get_label() for h in handles], fontsize="x-small",
+              ncol=len(columns), loc="upper center", bbox_to_anchor=(0.5, -0.16),
+              handlelength=3.5, frameon=False)
     if em_iterations:
         em_ax = axes[0][1]
         for model, (n, mean) in sorted(em_iterations.items()):

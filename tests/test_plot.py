@@ -94,6 +94,21 @@ def test_model_error_and_trajectories(runs, tmp_path):
     assert list(plot.run_policies(without)) == ["initial", f"update {UPDATES} (final)"]
 
 
+def test_model_test_legend_has_one_column_per_model_below_the_panel(tmp_path):
+    n = np.arange(1, 4)
+    line = (n, 10.0 / n, np.ones(3))
+    errors = {"het": {"horizontal": line, "a": line, "b": line}, "gp": {"horizontal": line}}
+    fig = plot.model_test_from_arrays(errors, references={"no change": (n, np.ones(3))})
+    (legend,) = [ax.get_legend() for ax in fig.axes if ax.get_legend()]
+    labels = [t.get_text() for t in legend.get_texts()]
+    # filled column by column: gp's entry padded to het's 3 + the reference
+    assert labels == ["horizontal (standard GP)", " ", " ", " ", "horizontal (heteroscedastic GP)",
+                      "a (heteroscedastic GP)", "b (heteroscedastic GP)", "no change"]
+    box = legend.get_window_extent(fig.canvas.get_renderer())
+    assert box.y1 <= fig.axes[0].get_window_extent().y0  # below the axes: hides no curve
+    _check_png(plot.save_figure(fig, tmp_path / "fig3a.png")[0])
+
+
 def test_paths_start_at_the_task_start():
     paths = plot.simulate_paths("point", {"initial": domains.get("point").make_policy()})
     true, measured = paths["initial"]

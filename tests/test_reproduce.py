@@ -239,12 +239,24 @@ def test_the_fig3a_table_of_hand_made_model_tests(tmp_path):
     assert float(row["em_iterations_mean"]) == 10.0 and float(row["em_iterations_max"]) == 12
     assert float(row["em_under_10_share"]) == 0.5
     assert rows[("gp", "1")]["em_iterations_mean"] == ""
-    # Markdown: per N both models side by side (het's EM 8 and 12: mean 10, max 12, 1 of 2
-    # under 10; gp's errors twice het's; no gp at N = 3), then each variable's rollout MSE
-    # (het N = 3: x (4 + 2t) / 3 -> mean 5 / 3; gp N = 1: x 2 (4 + 2t) -> mean 10)
+    # the no-change reference: each trial's test trajectory (regenerated from its seed) against
+    # its true start, x and y averaged; the same for every N and model
+    stay = []
+    for t in (0, 1):
+        log = experiments.random_policy_data(domains.get("point"), 1, seed=t, horizon=20,
+                                             stream=1)
+        stay.append(np.mean((log.true_next[:, [0, 2]] - log.true_states[0, [0, 2]]) ** 2))
+    reference = (np.mean(stay), abs(stay[0] - stay[1]) / 2)  # SE of two values: |a - b| / 2
+    for key in (("het", "1"), ("het", "3"), ("gp", "1")):
+        assert float(rows[key]["no_change_horizontal_mse_mean"]) == pytest.approx(reference[0])
+        assert float(rows[key]["no_change_horizontal_mse_se"]) == pytest.approx(reference[1])
+    ref = f"{reference[0]:.3g} ± {reference[1]:.3g}"
+    # Markdown: per N the reference and both models side by side (het's EM 8 and 12: mean 10,
+    # max 12, 1 of 2 under 10; gp's errors twice het's; no gp at N = 3), then each variable's
+    # rollout MSE (het N = 3: x (4 + 2t) / 3 -> mean 5 / 3; gp N = 1: x 2 (4 + 2t) -> mean 10)
     text = experiments.markdown(experiment, results)
-    assert "| 1 | 4 ± 1 | 4 | 8 ± 2 | 8 | 10 (12) | 1 / 2 | 1.0 | 1.0 |" in text
-    assert "| 3 | 1.33 ± 0.333 | 1.33 | - | - | 10 (12) | 1 / 2 | 1.0 | - |" in text
+    assert f"| 1 | {ref} | 4 ± 1 | 4 | 8 ± 2 | 8 | 10 (12) | 1 / 2 | 1.0 | 1.0 |" in text
+    assert f"| 3 | {ref} | 1.33 ± 0.333 | 1.33 | - | - | 10 (12) | 1 / 2 | 1.0 | - |" in text
     assert "| het | 3 | 2 | 1.7 | 0.17 | 1 | 0.083 |" in text
     assert "| gp | 1 | 2 | 10 | 1 | 6 | 0.5 |" in text
 
@@ -292,6 +304,15 @@ def test_an_exact_model_rolls_out_the_true_trajectory():
     np.testing.assert_allclose(errors["rollout_observed"],
                                np.mean((log.next_states - log.true_next) ** 2, axis=0), atol=1e-20)
     assert errors["rollout_observed"][0] > 0.1  # x is observed through the USBL's noise
+
+
+def test_the_no_change_reference_stays_at_the_true_start():
+    log = experiments.random_policy_data(domains.get("auv"), 1, seed=2, horizon=20, stream=1)
+    errors = experiments.no_change_errors("auv", seed=2, horizon=20)
+    np.testing.assert_allclose(errors["rollout"],
+                               np.mean((log.true_next - log.true_states[0]) ** 2, axis=0),
+                               rtol=1e-12, atol=1e-300)
+    assert errors["rollout"][0] > 0  # the vehicle moves, if only by centimetres
 
 
 def test_training_sets_grow_by_trajectories_and_the_test_trajectory_is_apart():
