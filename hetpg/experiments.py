@@ -36,8 +36,10 @@ beacon, where the USBL noise explodes, can outweigh all the others),
 (the paper: "most of the time ... less than 10 iterations"), ``em_converged_share`` (the
 tolerance met within max_iter), ``fit_seconds_mean``, and ``no_change_horizontal_mse_mean`` /
 ``_se``: the reference of a model that predicts no change (``NoChange``: the rollout stays at
-the true start), on the same trials' test trajectories. Those are regenerated from their seeds
-(``random_policy_data`` is deterministic), so the reference needs no stored file.
+the true start), on the same trials' test trajectories. ``model_test`` records it
+(``no_change_rollout``); for results written before it did, the test trajectory is regenerated
+from its seed (``random_policy_data`` is deterministic, so this holds while the domain's
+dynamics are unchanged).
 """
 
 import csv
@@ -275,6 +277,8 @@ def model_test(domain, model, trajectories, seed, horizon=20, tol=1e-4, max_iter
         fitted.fit(train.inputs(), train.targets("delta"))
     fit_seconds = time.perf_counter() - start
     errors = trajectory_errors(fitted, test)
+    errors["no_change_rollout"] = trajectory_errors(NoChange(len(spec.state_names)),
+                                                    test)["rollout"]
     names = spec.state_names
     het = model == "het"
     return dict(
@@ -531,15 +535,19 @@ def model_error_table(experiment, results):
         key = (point.settings["model"], point.settings["trajectories"])
         groups.setdefault(key, []).append(
             ModelErrorTask.read(sweeps.results_folder(results, point)))
-    references = {}  # (seed, horizon) -> the NoChange reference's horizontal rollout MSE
+    regenerated = {}  # (seed, horizon) -> NoChange's rollout MSE, for results without it
 
-    def reference(settings):
-        key = (settings["seed"], settings.get("horizon", 20))
-        if key not in references:
-            errors = no_change_errors(experiment.domain, *key)["rollout"]
-            references[key] = float(np.mean([errors[domain.state_names.index(v)]
-                                             for v in horizontal]))
-        return references[key]
+    def reference(result):
+        """The NoChange reference's horizontal rollout MSE on `result`'s test trajectory."""
+        errors = result.get("no_change_rollout")
+        if errors is None:
+            settings = result["settings"]
+            key = (settings["seed"], settings.get("horizon", 20))
+            if key not in regenerated:
+                regenerated[key] = dict(zip(domain.state_names, no_change_errors(
+                    experiment.domain, *key)["rollout"]))
+            errors = regenerated[key]
+        return float(np.mean([_nan(errors[v]) for v in horizontal]))
 
     rows = []
     for (model, n), results_ in sorted(groups.items(), key=lambda item: (
@@ -565,7 +573,7 @@ def model_error_table(experiment, results):
                                       if np.any(np.isfinite(em)) else math.nan),
                    em_converged_share=float(np.mean(converged_)) if converged_ else math.nan,
                    fit_seconds_mean=mean_and_se([r["fit_seconds"] for r in results_])[0])
-        mean, se = mean_and_se([reference(r["settings"]) for r in results_])
+        mean, se = mean_and_se([reference(r) for r in results_])
         row.update(no_change_horizontal_mse_mean=mean, no_change_horizontal_mse_se=se,
                    sweep_wall_seconds=wall, machine=machine)
         rows.append(row)
@@ -636,10 +644,10 @@ def _model_error_figure(experiment, results):
         if model == "het":
             em[model] = (ns, np.array([r["em_iterations_mean"] for r in rows]))
     trials = max(r["trials"] for r in table)
-    first = [r for r in table if r["model"] == table[0]["model"]]  # every model's trials alike
+    widest = _widest_rows(table)  # the reference over the most trials at each N
     references = {"horizontal position, no-change reference": (
-        np.array([r["N"] for r in first], dtype=np.float64),
-        np.array([r["no_change_horizontal_mse_mean"] for r in first]))}
+        np.array(list(widest), dtype=np.float64),
+        np.array([float(r["no_change_horizontal_mse_mean"]) for r in widest.values()]))}
     return plot.model_test_from_arrays(
         errors, em_iterations=em or None, references=references,
         title=f"{experiment.name}: rollout MSE against the true test trajectory "
@@ -749,6 +757,17 @@ def _trials_markdown(rows):
          for r in rows])
 
 
+def _widest_rows(rows):
+    """{N: the row with the most trials at that N} of fig3a table rows (dicts or CSV rows), N
+    ascending: the no-change reference shown for N is over those trials."""
+    widest = {}
+    for row in rows:
+        n = int(row["N"])
+        if n not in widest or int(row["trials"]) > int(widest[n]["trials"]):
+            widest[n] = row
+    return dict(sorted(widest.items()))
+
+
 def _model_error_markdown(rows, domain):
     """Per N, the models side by side (horizontal rollout MSE, EM iterations), then the rollout
     MSE of every state variable per model and N."""
@@ -764,9 +783,9 @@ def _model_error_markdown(rows, domain):
     table = []
     for n in sorted({n for _, n in by}):
         cells = {m: by.get((m, n)) for m in models}
-        first = next(r for r in cells.values() if r is not None)
-        row = [n, _mean_se(first.get("no_change_horizontal_mse_mean", math.nan),
-                           first.get("no_change_horizontal_mse_se", math.nan), "{:.3g}")]
+        widest = _widest_rows(r for r in cells.values() if r is not None)[n]
+        row = [n, _mean_se(widest.get("no_change_horizontal_mse_mean", ""),
+                           widest.get("no_change_horizontal_mse_se", ""), "{:.3g}")]
         for m in models:
             r = cells[m]
             row += (["-", "-"] if r is None else

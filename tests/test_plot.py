@@ -104,7 +104,11 @@ def test_model_test_legend_has_one_column_per_model_below_the_panel(tmp_path):
     # filled column by column: gp's entry padded to het's 3 + the reference
     assert labels == ["horizontal (standard GP)", " ", " ", " ", "horizontal (heteroscedastic GP)",
                       "a (heteroscedastic GP)", "b (heteroscedastic GP)", "no change"]
-    box = legend.get_window_extent(fig.canvas.get_renderer())
+    fig.canvas.draw()  # lays the legend out
+    renderer = fig.canvas.get_renderer()
+    left = [t.get_window_extent(renderer).x0 for t in legend.get_texts()]
+    assert max(left[:4]) < min(left[4:])  # two columns: gp's, then het's
+    box = legend.get_window_extent(renderer)
     assert box.y1 <= fig.axes[0].get_window_extent().y0  # below the axes: hides no curve
     _check_png(plot.save_figure(fig, tmp_path / "fig3a.png")[0])
 

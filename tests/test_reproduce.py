@@ -212,8 +212,8 @@ def test_the_fig3a_table_of_hand_made_model_tests(tmp_path):
     for point in experiment.points:
         t, n, gp = (point.settings["seed"], point.settings["trajectories"],
                     point.settings["model"] == "gp")
-        if gp and n == 3:
-            continue  # the gp's N = 3 tests have not run
+        if gp and (n == 3 or t == 1):
+            continue  # the gp's N = 3 tests and its trial 1 have not run
         base = {"x": 4.0 + 2 * t, "x_dot": 0.5, "y": 2.0 + 2 * t, "y_dot": 0.25}
         base = {k: v * (2 if gp else 1) for k, v in base.items()}
         em = None if gp else [8, 12][t]
@@ -224,6 +224,8 @@ def test_the_fig3a_table_of_hand_made_model_tests(tmp_path):
                       em_converged=None if em is None else True,
                       rollout={k: v / n for k, v in base.items()},
                       rollout_observed=base, one_step=base)
+        if n == 3:  # recorded by model_test; older results are regenerated from the seed
+            result["no_change_rollout"] = {"x": 100.0, "x_dot": 1.0, "y": 300.0, "y_dot": 1.0}
         sweeps.write_results(sweeps.results_folder(results, point), {
             experiments.ModelErrorTask.FILE: json.dumps(result).encode()})
     written = experiments.summarise(experiment, results)
@@ -247,18 +249,22 @@ def test_the_fig3a_table_of_hand_made_model_tests(tmp_path):
                                              stream=1)
         stay.append(np.mean((log.true_next[:, [0, 2]] - log.true_states[0, [0, 2]]) ** 2))
     reference = (np.mean(stay), abs(stay[0] - stay[1]) / 2)  # SE of two values: |a - b| / 2
-    for key in (("het", "1"), ("het", "3"), ("gp", "1")):
-        assert float(rows[key]["no_change_horizontal_mse_mean"]) == pytest.approx(reference[0])
-        assert float(rows[key]["no_change_horizontal_mse_se"]) == pytest.approx(reference[1])
+    het_1, het_3, gp_1 = rows[("het", "1")], rows[("het", "3")], rows[("gp", "1")]
+    assert float(het_1["no_change_horizontal_mse_mean"]) == pytest.approx(reference[0])
+    assert float(het_1["no_change_horizontal_mse_se"]) == pytest.approx(reference[1])
+    assert float(gp_1["no_change_horizontal_mse_mean"]) == pytest.approx(stay[0])  # trial 0
+    assert gp_1["no_change_horizontal_mse_se"] == ""
+    assert float(het_3["no_change_horizontal_mse_mean"]) == 200.0  # recorded: (100 + 300) / 2
     ref = f"{reference[0]:.3g} ± {reference[1]:.3g}"
-    # Markdown: per N the reference and both models side by side (het's EM 8 and 12: mean 10,
-    # max 12, 1 of 2 under 10; gp's errors twice het's; no gp at N = 3), then each variable's
-    # rollout MSE (het N = 3: x (4 + 2t) / 3 -> mean 5 / 3; gp N = 1: x 2 (4 + 2t) -> mean 10)
+    # Markdown: per N the reference (over the most trials: het's) and both models side by side
+    # (het's EM 8 and 12: mean 10, max 12, 1 of 2 under 10; gp's errors twice het's, trial 0
+    # only; no gp at N = 3), then each variable's rollout MSE (het N = 3: x (4 + 2t) / 3 ->
+    # mean 5 / 3; gp N = 1: x 2 * 4)
     text = experiments.markdown(experiment, results)
-    assert f"| 1 | {ref} | 4 ± 1 | 4 | 8 ± 2 | 8 | 10 (12) | 1 / 2 | 1.0 | 1.0 |" in text
-    assert f"| 3 | {ref} | 1.33 ± 0.333 | 1.33 | - | - | 10 (12) | 1 / 2 | 1.0 | - |" in text
+    assert f"| 1 | {ref} | 4 ± 1 | 4 | 6 | 6 | 10 (12) | 1 / 2 | 1.0 | 1.0 |" in text
+    assert "| 3 | 200 ± 0 | 1.33 ± 0.333 | 1.33 | - | - | 10 (12) | 1 / 2 | 1.0 | - |" in text
     assert "| het | 3 | 2 | 1.7 | 0.17 | 1 | 0.083 |" in text
-    assert "| gp | 1 | 2 | 10 | 1 | 6 | 0.5 |" in text
+    assert "| gp | 1 | 1 | 8 | 1 | 4 | 0.5 |" in text
 
 
 def test_fig4_draws_a_fig2_runs_policy_history(tmp_path):
@@ -330,6 +336,9 @@ def test_one_model_test_point_records_its_em_iterations(tmp_path):
     assert 1 <= result["em_iterations"] <= 3 and result["n_train"] == 40
     assert set(result["rollout"]) == set(domains.get("point").state_names)
     assert all(v is None or v >= 0 for v in result["rollout"].values())
+    # the no-change reference on the same test trajectory, recorded with the result
+    reference = experiments.no_change_errors("point", seed=0, horizon=20)["rollout"]
+    assert list(result["no_change_rollout"].values()) == pytest.approx(reference.tolist())
 
 
 @pytest.mark.slow
