@@ -3,9 +3,11 @@
     python docs/notes/fig3a-scripts/diagnose.py N TRIAL     (from the repository root)
 
 Refits both models exactly as ``hetpg.experiments.model_test`` does and prints, for x:
-the true per-step change against the target's spread (the USBL noise), each model's noise
-level (gp: sigma_n; het: its noise variance against the truth 2 sigma(r)^2 of a difference of
-two USBL readings), the predicted change along the test trajectory, and the rollout MSE.
+the true per-step change against the target's spread (the USBL noise); each model's noise
+variance against the truth 2 sigma(r)^2 (the variance of a difference of two USBL readings),
+as the median ratio over the training points and as a standard deviation on the test
+trajectory; the mean one-step predicted change from the test trajectory's observed states;
+and the rollout MSE.
 """
 import sys
 import time
@@ -29,20 +31,25 @@ test_change = test.true_next[:, 0] - test.true_states[:, 0]
 print(f"N = {n}, trial {t}: true |change of x| per step {np.abs(true_change).mean():.3f} m, "
       f"target sd {Y[:, 0].std():.2f} m")
 warnings.simplefilter("ignore")
-sigma_train = common.usbl_noise_sd(np.hypot(*train.true_states[:, :2].T), alpha_a, alpha_x)
+def truth(log):
+    """2 sigma(r)^2 of x's target at each of `log`'s transitions (true ranges)."""
+    return 2 * common.usbl_noise_sd(np.hypot(*log.true_states[:, :2].T), alpha_a, alpha_x) ** 2
+
+
 for name, model in (("gp", GP(seed=_seed(t, 4))),
                     ("het", HeteroscedasticGP(tol=1e-4, max_iter=1000, n_samples=100,
                                               seed=_seed(t, 4), estimator="paper"))):
     start = time.perf_counter()
     model.fit(X, Y)
     seconds = time.perf_counter() - start
-    if name == "gp":
-        noise = f"noise sd {np.sqrt(np.exp(2 * model.hyperparameters_[0, -1])) * Y[:, 0].std():.2f} m"
-    else:
-        ratio = model.noise_variance(X)[:, 0] / (2 * sigma_train ** 2)
-        noise = f"noise variance / truth on the training points: median {np.median(ratio):.2g}"
+    # the noise part of the predictive variance: predict(noise=True) - predict(noise=False)
+    noise_train = model.predict(X)[1][:, 0] - model.predict(X, noise=False)[1][:, 0]
+    noise_test = (model.predict(test.inputs())[1][:, 0]
+                  - model.predict(test.inputs(), noise=False)[1][:, 0])
     mean, _ = model.predict(test.inputs())
     errors = trajectory_errors(model, test)["rollout"]
-    print(f"  {name} ({seconds:.0f} s): {noise}; predicted |change of x| on the test trajectory "
-          f"{np.abs(mean[:, 0]).mean():.3f} m (true {np.abs(test_change).mean():.3f}); "
-          f"rollout MSE x {errors[0]:.3g}, y {errors[1]:.3g}")
+    print(f"  {name} ({seconds:.0f} s): noise variance / truth on the training points, median "
+          f"{np.median(noise_train / truth(train)):.2g}; noise sd on the test trajectory "
+          f"{np.sqrt(noise_test.mean()):.2f} m (truth {np.sqrt(truth(test).mean()):.2f}); "
+          f"one-step predicted |change of x| {np.abs(mean[:, 0]).mean():.3f} m (true "
+          f"{np.abs(test_change).mean():.3f}); rollout MSE x {errors[0]:.3g}, y {errors[1]:.3g}")
