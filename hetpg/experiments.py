@@ -252,11 +252,13 @@ class NoChange:
         return zeros, zeros
 
 
-def no_change_errors(domain, seed, horizon=20):
+def no_change_errors(domain, seed, horizon=20, test=None):
     """``trajectory_errors`` of ``NoChange`` on trial `seed`'s test trajectory (the one
-    ``model_test`` tests every N and model of that trial on): a dict of (n,) arrays."""
+    ``model_test`` tests every N and model of that trial on; `test`: that trajectory when the
+    caller has it): a dict of (n,) arrays."""
     spec = domains.get(domain)
-    test = random_policy_data(spec, 1, seed, horizon, stream=1)
+    if test is None:
+        test = random_policy_data(spec, 1, seed, horizon, stream=1)
     return trajectory_errors(NoChange(len(spec.state_names)), test)
 
 
@@ -277,8 +279,7 @@ def model_test(domain, model, trajectories, seed, horizon=20, tol=1e-4, max_iter
         fitted.fit(train.inputs(), train.targets("delta"))
     fit_seconds = time.perf_counter() - start
     errors = trajectory_errors(fitted, test)
-    errors["no_change_rollout"] = trajectory_errors(NoChange(len(spec.state_names)),
-                                                    test)["rollout"]
+    errors["no_change_rollout"] = no_change_errors(domain, seed, horizon, test)["rollout"]
     names = spec.state_names
     het = model == "het"
     return dict(

@@ -22,7 +22,7 @@ from hetpg.gp import GP, HeteroscedasticGP
 
 n, t = int(sys.argv[1]), int(sys.argv[2])
 spec = domains.get("auv")
-alpha_a, alpha_x = 1.0, 1e-4  # models/auv.xml
+alpha_a, alpha_x = common.usbl_noise_parameters(spec.make_env().physics)
 train = random_policy_data(spec, n, t, 20, stream=0)
 test = random_policy_data(spec, 1, t, 20, stream=1)
 X, Y = train.inputs(), train.targets("delta")

@@ -69,6 +69,7 @@ for t in seeds:
     moved.append(np.hypot(*(test.true_next[-1, i] - test.true_states[0, i])))
     ranges.append(np.hypot(*test.true_states[:, i].T))
 low, high = min(r.min() for r in ranges), max(r.max() for r in ranges)
+alpha = common.usbl_noise_parameters(spec.make_env().physics)
 print(f"test trajectories: moved {min(moved):.2f}-{max(moved):.2f} m; {low:.0f}-{high:.0f} m from "
-      f"the beacon, USBL sd {common.usbl_noise_sd(low, 1.0, 1e-4):.1f}-"
-      f"{common.usbl_noise_sd(high, 1.0, 1e-4):.1f} m (alpha_a = 1, alpha_x = 1e-4)")
+      f"the beacon, USBL sd {common.usbl_noise_sd(low, *alpha):.1f}-"
+      f"{common.usbl_noise_sd(high, *alpha):.1f} m (alpha_a, alpha_x = {alpha})")
