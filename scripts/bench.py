@@ -480,41 +480,57 @@ def bench_render(args):
 
 
 def bench_sweep(args):
-    """hetpg-reproduce's quick grid (``all --quick``) on each backend: wall time, and per-run
-    overhead (submitted to written, less the run itself) against the run time."""
+    """hetpg-reproduce's sweeps on each backend (in-process, 2-worker pool, local Ray): the quick
+    grid (``all --quick``, runs of about half a second) for wall time, and overhead probes that
+    last as long as the shortest paper-scale runs, for per-run overhead against run time.
+    Overhead is submitted to written, less the run itself: serialisation, shipping the results
+    and, in a worker's first run, the worker's start."""
     import statistics
 
     from hetpg import experiments, sweeps
 
-    points = experiments.points_of(
+    grid = experiments.points_of(
         [e for figure in experiments.FIGURES for e in experiments.build(figure, quick=True)])
+    # A Fig. 3a model test, the shortest paper-scale run, takes 4-10 s here; a Fig. 2 run 24 s to
+    # 45 min. A probe sleeps that long and sends back a 200-update run's ~100 kB of small files.
+    probe_seconds, probes = (1.0, 4) if args.quick else (5.0, 8)
+    probe = [sweeps.Point("probe", f"p{i}", sweeps.ProbeTask,
+                          dict(seconds=probe_seconds, size=100_000)) for i in range(probes)]
     if args.quick:
-        points = points[:8]
+        grid = grid[:8]
     backends = [("in-process", lambda: sweeps.make_backend(workers=1)),
                 ("pool, 2 workers", lambda: sweeps.make_backend(workers=2))]
     try:
         import ray  # noqa: F401
         backends.append(("local Ray, 2 CPUs", lambda: sweeps.make_backend(workers=2, ray="local")))
     except ImportError:
-        print("\n(sweep: Ray is not installed; pip install '.[cluster]' for its row)")
-    rows = []
-    for name, make in backends:
-        with tempfile.TemporaryDirectory() as tmp:
-            backend = make()
-            try:
-                report = sweeps.run_sweep(points, results=os.path.join(tmp, "results"),
-                                          work=os.path.join(tmp, "runs"), backend=backend,
-                                          progress=False)
-            finally:
-                backend.close()
-        run, over = report.run_seconds, report.overhead_seconds
-        rows.append([name, str(len(run)), report.wall_seconds, report.startup_seconds,
-                     statistics.median(run), 1000 * statistics.median(over),
-                     100 * sum(over) / sum(run)])
-    _table("sweep: the quick reproduction grid per backend; goal overhead < 5 % of a run "
-           "(paper-scale runs last minutes, these seconds)",
-           ["backend", "runs", "wall s", "start-up s", "median run s", "median overhead ms",
-            "overhead % of run time"], rows)
+        print("\n(sweep: Ray is not installed; pip install '.[cluster]' for its rows)")
+    # The median run's overhead is the steady cost per run; the total adds the one-off costs (the
+    # backend's start-up, each worker's start in its first run), which a paper-scale sweep of
+    # hundreds of runs per worker spreads thin (sweep.json records them per session).
+    columns = ["backend", "runs", "wall s", "start-up s", "median run s", "median overhead ms",
+               "median overhead % of run", "all overhead incl. start-up, % of run time"]
+    for title, points in (
+            ("the quick reproduction grid (runs of ~0.5 s: a worker's start is a large share)",
+             grid),
+            (f"overhead probes of {probe_seconds:g} s sending 100 kB, as long as the shortest "
+             f"paper-scale runs; goal overhead < 5 % of a run", probe)):
+        rows = []
+        for name, make in backends:
+            with tempfile.TemporaryDirectory() as tmp:
+                backend = make()
+                try:
+                    report = sweeps.run_sweep(points, results=os.path.join(tmp, "results"),
+                                              work=os.path.join(tmp, "runs"), backend=backend,
+                                              progress=False)
+                finally:
+                    backend.close()
+            run, over = report.run_seconds, report.overhead_seconds
+            rows.append([name, str(len(run)), report.wall_seconds, report.startup_seconds,
+                         statistics.median(run), 1000 * statistics.median(over),
+                         100 * statistics.median(over) / statistics.median(run),
+                         100 * (sum(over) + report.startup_seconds) / sum(run)])
+        _table(f"sweep: {title}", columns, rows)
 
 
 SECTIONS = {"gp": bench_gp, "hetgp": bench_hetgp, "calibration": bench_calibration,
