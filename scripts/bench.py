@@ -491,8 +491,8 @@ def bench_sweep(args):
 
     grid = experiments.points_of(
         [e for figure in experiments.FIGURES for e in experiments.build(figure, quick=True)])
-    # A Fig. 3a model test, the shortest paper-scale run, takes 4-10 s here; a Fig. 2 run 24 s to
-    # 45 min. A probe sleeps that long and sends back a 200-update run's ~100 kB of small files.
+    # Paper-scale runs here: Fig. 3a model tests 0.14-691 s (median 0.3 s at N = 1), Fig. 2 runs
+    # 32-1643 s. A probe sleeps 5 s and sends back a 200-update run's ~100 kB of small files.
     probe_seconds, probes = (1.0, 4) if args.quick else (5.0, 8)
     probe = [sweeps.Point("probe", f"p{i}", sweeps.ProbeTask,
                           dict(seconds=probe_seconds, size=100_000)) for i in range(probes)]
@@ -513,8 +513,8 @@ def bench_sweep(args):
     for title, points in (
             ("the quick reproduction grid (runs of ~0.5 s: a worker's start is a large share)",
              grid),
-            (f"overhead probes of {probe_seconds:g} s sending 100 kB, as long as the shortest "
-             f"paper-scale runs; goal overhead < 5 % of a run", probe)):
+            (f"overhead probes of {probe_seconds:g} s sending 100 kB; goal overhead < 5 % of a "
+             f"run", probe)):
         rows = []
         for name, make in backends:
             with tempfile.TemporaryDirectory() as tmp:
