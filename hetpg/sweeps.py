@@ -431,14 +431,19 @@ class Ray:
         self.ray = ray
         start = time.perf_counter()
         self.owned = not ray.is_initialized()
+        # The process defaults of hetpg.runtime, for workers not started by our entry point: for
+        # the whole job when we start it (a task-level runtime_env costs ~7 ms more per task),
+        # per task in an instance the caller joined.
+        env = {"OPENBLAS_NUM_THREADS": "1", "MPLBACKEND": "Agg"}
         if self.owned:
-            options = dict(log_to_driver=False, logging_level="WARNING")
+            options = dict(log_to_driver=False, logging_level="WARNING",
+                           runtime_env={"env_vars": env})
             # Ray puts the driver's working directory on every worker's sys.path: from a
             # checkout with a non-editable install, that would shadow the installed package.
             with _working_directory(tempfile.gettempdir()):
-                if address is None:
-                    ray.init(num_cpus=workers or default_workers(), include_dashboard=False,
-                             **options)
+                if address is None:  # "local": a new instance even where $RAY_ADDRESS is set
+                    ray.init(address="local", num_cpus=workers or default_workers(),
+                             include_dashboard=False, **options)
                 else:
                     _reachable(address)
                     try:
@@ -451,9 +456,9 @@ class Ray:
             self.close()
             raise SweepError(f"the Ray cluster{' at ' + address if address else ''} has no CPUs")
         self.capacity = workers or cpus
-        # The process defaults of hetpg.runtime, for workers not started by our entry point.
-        env = {"OPENBLAS_NUM_THREADS": "1", "MPLBACKEND": "Agg"}
-        self.task = ray.remote(num_cpus=1)(run_point).options(runtime_env={"env_vars": env})
+        self.task = ray.remote(num_cpus=1)(run_point)
+        if not self.owned:
+            self.task = self.task.options(runtime_env={"env_vars": env})
         where = "a local Ray instance" if address is None else f"the Ray cluster at {address}"
         self.description = f"{where} ({cpus} CPUs, {self.capacity} tasks at once)"
         self.startup_seconds = time.perf_counter() - start

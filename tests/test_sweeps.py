@@ -307,7 +307,8 @@ def test_quick_grid_on_a_local_ray_instance(tmp_path, reference):
 @pytest.fixture(scope="module")
 def cluster(tmp_path_factory):
     """A head without CPUs and two one-CPU nodes, each with its own work directory
-    ($HETPG_NODE_WORK): the nodes share no run files."""
+    ($HETPG_NODE_WORK): the nodes share no run files. Their thread and plot-backend settings
+    are not hetpg.runtime's: the backend must set those on its tasks."""
     from ray.cluster_utils import Cluster
 
     root = tmp_path_factory.mktemp("nodes")
@@ -318,7 +319,8 @@ def cluster(tmp_path_factory):
         made = Cluster(initialize_head=True,
                        head_node_args=dict(num_cpus=0, include_dashboard=False))
         for node in nodes:
-            made.add_node(num_cpus=1, env_vars={"HETPG_NODE_WORK": str(node)})
+            made.add_node(num_cpus=1, env_vars={"HETPG_NODE_WORK": str(node),
+                                                "OPENBLAS_NUM_THREADS": "3", "MPLBACKEND": "pdf"})
         ray.init(address=made.address, log_to_driver=False)
     finally:
         os.chdir(before)
@@ -347,3 +349,54 @@ def test_two_nodes_without_a_shared_work_directory_send_every_run_back(tmp_path,
     assert not list(tmp_path.glob("*HETPG*"))
     assert ray.is_initialized()
 
+
+
+ENV_TASK = '''
+import os
+
+class EnvTask:
+    """Sends back the worker's thread and plot-backend settings."""
+    check = staticmethod(lambda settings: None)
+    cost = staticmethod(lambda settings: 1.0)
+    finished = staticmethod(lambda point, folder: False)
+    summary = staticmethod(lambda folder: "env")
+
+    @staticmethod
+    def run(point, folder, on_update=None):
+        text = " ".join(os.environ.get(k, "-") for k in ("OPENBLAS_NUM_THREADS", "MPLBACKEND"))
+        return {"env.txt": text.encode()}
+'''
+ENV_DRIVER = ENV_TASK + '''
+import sys
+from hetpg import sweeps
+backend = sweeps.Ray(workers=1)
+assert backend.owned
+try:
+    sweeps.run_sweep([sweeps.Point("env", "e0", EnvTask, {})], sys.argv[1], sys.argv[2],
+                     backend, progress=False)
+finally:
+    backend.close()
+'''
+
+
+@needs_ray
+def test_ray_workers_get_the_process_defaults_in_an_instance_of_their_own(tmp_path):
+    # The driver's own settings differ: the workers must get hetpg.runtime's, not inherit them.
+    env = {**os.environ, "OPENBLAS_NUM_THREADS": "3", "MPLBACKEND": "pdf"}
+    result = subprocess.run([sys.executable, "-c", ENV_DRIVER, str(tmp_path / "results"),
+                             str(tmp_path / "runs")], capture_output=True, text=True,
+                            timeout=300, cwd=OUTSIDE, env=env)
+    assert result.returncode == 0, result.stderr
+    assert (tmp_path / "results" / "env" / "e0" / "env.txt").read_text() == "1 Agg"
+
+
+@needs_ray
+def test_ray_workers_get_the_process_defaults_in_a_cluster_they_joined(tmp_path, cluster):
+    made, _ = cluster
+    scope = {}
+    exec(ENV_TASK, scope)  # a class of no module: Ray ships it by value
+    backend = sweeps.Ray(made.address)
+    assert not backend.owned
+    sweeps.run_sweep([sweeps.Point("env", "e0", scope["EnvTask"], {})], tmp_path / "results",
+                     "$HETPG_NODE_WORK/runs", backend, progress=False)
+    assert (tmp_path / "results" / "env" / "e0" / "env.txt").read_text() == "1 Agg"
