@@ -441,7 +441,9 @@ class Ray:
             # Ray puts the driver's working directory on every worker's sys.path: from a
             # checkout with a non-editable install, that would shadow the installed package.
             with _working_directory(tempfile.gettempdir()):
-                if address is None:  # "local": a new instance even where $RAY_ADDRESS is set
+                # "local": a new instance; ray.init() alone joins one already running on this
+                # machine (the last started, or $RAY_ADDRESS's) and then rejects num_cpus.
+                if address is None:
                     ray.init(address="local", num_cpus=workers or default_workers(),
                              include_dashboard=False, **options)
                 else:
