@@ -53,7 +53,7 @@ import time
 
 from tqdm import tqdm
 
-from hetpg import checks, runs
+from hetpg import checks, runs, runtime
 from hetpg.data import current_umask, write_atomic, write_json
 from hetpg.pg import Config
 
@@ -433,8 +433,9 @@ class Ray:
         self.owned = not ray.is_initialized()
         # The process defaults of hetpg.runtime, for workers not started by our entry point: for
         # the whole job when we start it (a task-level runtime_env costs ~7 ms more per task),
-        # per task in an instance the caller joined.
-        env = {"OPENBLAS_NUM_THREADS": "1", "MPLBACKEND": "Agg"}
+        # per task in an instance the caller joined. Not MUJOCO_GL: the driver's display says
+        # nothing of a node's, and runs do not render.
+        env = {k: v for k, v in runtime.configure({}).items() if k != "MUJOCO_GL"}
         if self.owned:
             options = dict(log_to_driver=False, logging_level="WARNING",
                            runtime_env={"env_vars": env})

@@ -481,8 +481,8 @@ def bench_render(args):
 
 def bench_sweep(args):
     """hetpg-reproduce's sweeps on each backend (in-process, 2-worker pool, local Ray): the quick
-    grid (``all --quick``, runs of about half a second) for wall time, and overhead probes that
-    last as long as the shortest paper-scale runs, for per-run overhead against run time.
+    grid (``all --quick``, runs of about half a second) for wall time, and overhead probes of
+    5 s (``sweeps.ProbeTask``), for per-run overhead against run time.
     Overhead is submitted to written, less the run itself: serialisation, shipping the results
     and, in a worker's first run, the worker's start."""
     import statistics
@@ -506,8 +506,8 @@ def bench_sweep(args):
     except ImportError:
         print("\n(sweep: Ray is not installed; pip install '.[cluster]' for its rows)")
     # The median run's overhead is the steady cost per run; the total adds the one-off costs (the
-    # backend's start-up, each worker's start in its first run), which a paper-scale sweep of
-    # hundreds of runs per worker spreads thin (sweep.json records them per session).
+    # backend's start-up, each worker's start in its first run), which a paper-scale sweep's
+    # long or many runs spread thin (sweep.json records them per session).
     columns = ["backend", "runs", "wall s", "start-up s", "median run s", "median overhead ms",
                "median overhead % of run", "all overhead incl. start-up, % of run time"]
     for title, points in (

@@ -350,7 +350,6 @@ def test_two_nodes_without_a_shared_work_directory_send_every_run_back(tmp_path,
     assert ray.is_initialized()
 
 
-
 ENV_TASK = '''
 import os
 
