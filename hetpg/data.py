@@ -1,4 +1,4 @@
-"""Transition logs from the true environment, model training sets, atomic files.
+"""Transition logs from the true environment and model training sets.
 
 A :class:`Transitions` log holds, for every control step of every trajectory (rows in time order,
 trajectory after trajectory):
@@ -18,14 +18,11 @@ what Sec. 2.1 literally says.
 """
 
 import dataclasses
-import json
-import os
-import pathlib
-import tempfile
 
 import numpy as np
 
 from hetpg import checks
+from hetpg.files import write_atomic
 
 TARGETS = ("delta", "absolute")
 # The arrays of a Transitions log, in the order of its fields (and of its .npz files).
@@ -147,37 +144,3 @@ def collect(env, domain, policy, n_trajectories, explore=0.0, rng=None):
     arrays = {f: np.asarray(v, dtype=np.float64) for f, v in rows.items()}
     arrays["episode"] = arrays["episode"].astype(np.int64)
     return Transitions(**arrays)
-
-
-def write_atomic(path, write):
-    """Calls ``write(file)`` on a temporary file beside `path`, then renames it over `path`.
-
-    A crash mid-write leaves the previous file intact: readers see the old or the new file,
-    never a torn one.
-    """
-    path = pathlib.Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        os.chmod(tmp, 0o666 & ~current_umask())  # mkstemp makes 0600; give the file a normal mode
-        with os.fdopen(fd, "wb") as f:
-            write(f)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
-def current_umask():
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
-
-
-def write_json(path, obj):
-    """Writes `obj` as indented JSON to `path` atomically."""
-    text = json.dumps(obj, indent=2, sort_keys=True) + "\n"
-    write_atomic(path, lambda f: f.write(text.encode()))

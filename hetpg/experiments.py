@@ -44,7 +44,6 @@ dynamics are unchanged).
 
 import csv
 import dataclasses
-import io
 import json
 import math
 import pathlib
@@ -54,9 +53,10 @@ import warnings
 import numpy as np
 
 from hetpg import checks, domains, plot, runs, sweeps
-from hetpg.data import collect, next_state_from_target, write_atomic
+from hetpg.data import collect, next_state_from_target
+from hetpg.files import write_csv
 from hetpg.gp import ESTIMATORS, GP, ConvergenceWarning, HeteroscedasticGP
-from hetpg.pg import MODELS
+from hetpg.pg import LEARNER_ESTIMATOR, MODELS
 
 FIGURES = ("fig2", "fig3a", "fig3b", "fig4")
 FIGURE_DOMAINS = {"fig2": ("point", "usv"), "fig3a": ("point", "usv", "auv"),
@@ -263,7 +263,7 @@ def no_change_errors(domain, seed, horizon=20, test=None):
 
 
 def model_test(domain, model, trajectories, seed, horizon=20, tol=1e-4, max_iter=1000,
-               n_samples=100, estimator="paper"):
+               n_samples=100, estimator=LEARNER_ESTIMATOR):
     """Sec. 3.2 for one (domain, model, N, trial): fit on N random-policy trajectories of
     `horizon` steps, test on a fresh one (``trajectory_errors``). A JSON-ready dict.
     estimator: the HeteroscedasticGP's (default Alg. 1 as the paper writes it)."""
@@ -391,14 +391,7 @@ def mean_and_se(values):
 
 def write_table(path, rows):
     """Writes `rows` (dicts, columns in first-seen order) as CSV atomically; NaN is blank."""
-    columns = list(dict.fromkeys(key for row in rows for key in row))
-    buffer = io.StringIO()
-    writer = csv.DictWriter(buffer, fieldnames=columns, lineterminator="\n")
-    writer.writeheader()
-    for row in rows:
-        writer.writerow({k: _cell(v) for k, v in row.items()})
-    write_atomic(path, lambda f: f.write(buffer.getvalue().encode()))
-    return path
+    return write_csv(path, rows, _cell)
 
 
 def _cell(value):

@@ -139,7 +139,7 @@ from hetpg.kernels import (DEFAULT_JITTER, DEFAULT_MAX_JITTER, OPTIMIZERS, Evide
                            Stopping)
 
 __all__ = ["GP", "HeteroscedasticGP", "ConvergenceWarning", "from_state", "ESTIMATORS",
-           "SEARCHES", "STATE_FORMAT", "STATE_VERSION", "leverage_moments"]
+           "SEARCHES", "LEVERAGE", "PAPER", "STATE_FORMAT", "STATE_VERSION", "leverage_moments"]
 
 STATE_FORMAT = "hetpg.gp"
 """The ``format`` entry of every ``state()``."""
@@ -177,7 +177,8 @@ NOISE_VARIANCE_FLOOR = 1e-8
 H_OPTIMIZE = ("first", "every")
 """The values of ``HeteroscedasticGP(h_optimize=...)``."""
 
-ESTIMATORS = ("leverage", "paper")
+LEVERAGE, PAPER = "leverage", "paper"
+ESTIMATORS = (LEVERAGE, PAPER)
 """The values of ``HeteroscedasticGP(estimator=...)`` (module docstring)."""
 
 _ESTIMATOR_DEFAULTS = {"leverage": ("first", 4), "paper": ("every", 0)}

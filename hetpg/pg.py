@@ -31,13 +31,16 @@ import numpy as np
 from hetpg import checks
 from hetpg import domains as domains_lib
 from hetpg.data import TARGETS, Transitions, collect, next_state_from_target
-from hetpg.gp import (ESTIMATORS, GP, H_OPTIMIZE, SEARCHES, ConvergenceWarning,
+from hetpg.gp import (ESTIMATORS, GP, H_OPTIMIZE, PAPER, SEARCHES, ConvergenceWarning,
                       HeteroscedasticGP)
 from hetpg.rollout import MODES, check_mode, rollout_returns
 
 MODELS = ("het", "gp")
 SCHEDULES = ("fixed", "robbins-monro")
 STEP_RULES = ("capped", "normalized")
+LEARNER_ESTIMATOR = PAPER
+"""The learner's E-step estimator (the model's own default is the calibrated "leverage"; the
+learner keeps Alg. 1's, which the README's learning results were measured with)."""
 
 
 def central_difference_gradient(evaluate, theta, dtheta):
@@ -172,13 +175,13 @@ class Config:
         "EM iterations per update (each fit is warm-started from the previous update's)")
     h_optimize: str = _setting("first", _one_of(H_OPTIMIZE),
                                "re-maximise the h-process evidence in the first or every E step")
-    estimator: str = _setting("paper", _one_of(ESTIMATORS),
+    estimator: str = _setting(LEARNER_ESTIMATOR, _one_of(ESTIMATORS),
                               "how the heteroscedastic E step estimates the log noise: paper "
                               "(Alg. 1's sampled z) or leverage (exact, bias-corrected z with "
                               "its known noise; calibrated, see docs/notes/gp.md)")
     search: str = _setting("carried", _one_of(SEARCHES),
                            "how the EM's maximisations are computed: carried (a trust-region "
-                           "ascent from the last one's curvature, 3-4x faster) or full "
+                           "ascent from the last one's curvature; docs/notes/refit-speed.md) or full "
                            "(L-BFGS-B every time)")
     heldout_episodes: int = _setting(1, checks.positive_int,
                                      "true-environment evaluation episodes per update")

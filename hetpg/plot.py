@@ -27,7 +27,8 @@ import numpy as np
 
 from envs import common
 from hetpg import domains
-from hetpg.data import episode, write_atomic
+from hetpg.data import episode
+from hetpg.files import write_atomic
 from hetpg.runs import (METRICS, POLICIES, RunDirectoryError, read_config, read_metrics,
                         read_policy, read_policy_history)
 
@@ -62,7 +63,7 @@ def load_runs(paths):
 def save_figure(fig, out, pdf=False):
     """Writes `fig` to `out` (PNG, 150 dpi) and, with `pdf`, to `out` with a .pdf suffix.
 
-    Atomic (hetpg.data.write_atomic); returns the paths written. The figure is closed.
+    Atomic (hetpg.files.write_atomic); returns the paths written. The figure is closed.
     """
     out = pathlib.Path(out)
     if out.suffix.lower() != ".png":

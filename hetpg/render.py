@@ -38,7 +38,8 @@ import numpy as np
 
 from envs import common
 from hetpg import domains
-from hetpg.data import current_umask, episode
+from hetpg.data import episode
+from hetpg.files import current_umask
 
 DEFAULT_FPS = 10.0
 DEFAULT_CAMERA = "tracking"

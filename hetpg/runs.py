@@ -12,12 +12,11 @@ A run directory is data that others open: JSON, CSV and ``.npz`` files without o
 read with ``allow_pickle=False``; nothing in it can run code. The checkpoint holds the policy
 parameters, their history, the kept data, the model's documented state (``hetpg.gp`` ``state``
 / ``from_state``) as arrays, and a ``meta`` JSON string (format version, config, update, metrics
-rows). ``checkpoint.pkl`` files of runs written before 2026-12-14 are pickles and are read only
-when the caller says it trusts them (``Run.resume(..., trust_pickle=True)``, ``hetpg-train
---resume --trust-pickle``), then converted.
+rows). A ``checkpoint.pkl`` (the pickle of a hetpg older than the state format) is refused,
+never read.
 
 Guarantees:
-- Every file is written atomically (hetpg.data.write_atomic); the checkpoint is written last,
+- Every file is written atomically (hetpg.files.write_atomic); the checkpoint is written last,
   after the update's transitions, metrics and policies, so a run killed at any moment resumes
   at the first update its checkpoint lacks, and ends with the numbers of an uninterrupted run.
 - A new run is built under a hidden temporary name beside `path` and renamed into place once its
@@ -41,16 +40,17 @@ import io
 import json
 import os
 import pathlib
-import pickle
 import shutil
 import tempfile
+import time
 import zipfile
 
 import numpy as np
 
 from hetpg import checks, gp
 from hetpg.data import FIELDS as TRANSITION_FIELDS
-from hetpg.data import Transitions, current_umask, write_atomic, write_json
+from hetpg.data import Transitions
+from hetpg.files import current_umask, write_atomic, write_csv, write_json
 from hetpg.pg import Config, Trainer
 from hetpg.policy import policy_from_dict
 
@@ -59,18 +59,17 @@ METRICS = "metrics.csv"
 POLICY = "policy.npz"
 POLICIES = "policies.npz"
 CHECKPOINT = "checkpoint.npz"
-LEGACY_CHECKPOINT = "checkpoint.pkl"
+PICKLED_CHECKPOINT = "checkpoint.pkl"  # what hetpg wrote before the state format; refused
 TRANSITIONS = "transitions"
 LOCK = ".lock"
 CHECKPOINT_FORMAT = "hetpg.run-checkpoint"
 CHECKPOINT_VERSION = 2  # 1 was the pickle
-_LEGACY_PICKLE_VERSION = 1
 # How runs written before a setting existed behave: the value that reproduces what the code did
 # then. Kept apart from today's defaults (hetpg.domains.Defaults), which may change without
 # changing how an old run resumes.
 LEGACY_SETTINGS = {"step_rule": "capped", "line_search": 0, "explore": 0.0, "max_iter": 10,
                    "schedule": "fixed", "schedule_decay": 50.0, "search": "full",
-                   "estimator": "paper"}
+                   "estimator": gp.PAPER}
 
 
 class RunDirectoryError(ValueError):
@@ -196,9 +195,14 @@ def read_policy_history(path):
     return params.astype(np.float64)
 
 
+def transition_file(path, update):
+    """The transition log's path of update `update` (1-based) of run `path`."""
+    return pathlib.Path(path) / TRANSITIONS / f"update-{update:04d}.npz"
+
+
 def read_transitions(path, update):
     """The transition log of update `update` (1-based) of run `path`."""
-    file = pathlib.Path(path) / TRANSITIONS / f"update-{update:04d}.npz"
+    file = transition_file(path, update)
     if not file.is_file():
         raise RunDirectoryError(f"{path} has no {file.relative_to(path)}")
     try:
@@ -226,12 +230,7 @@ def write_policy_history(path, params):
 
 def write_metrics(path, rows):
     """Writes metrics.csv of run `path`: one row (dict) per update, columns in first-seen order."""
-    columns = list(dict.fromkeys(key for row in rows for key in row))
-    buffer = io.StringIO()
-    writer = csv.DictWriter(buffer, fieldnames=columns, lineterminator="\n")
-    writer.writeheader()
-    writer.writerows(rows)
-    write_atomic(pathlib.Path(path) / METRICS, lambda f: f.write(buffer.getvalue().encode()))
+    write_csv(pathlib.Path(path) / METRICS, rows)
 
 
 # -- the checkpoint ------------------------------------------------------------------------------
@@ -285,19 +284,6 @@ def _read_checkpoint(path):
         raise RunDirectoryError(f"{file}: not a valid run checkpoint ({error!r})") from error
 
 
-def _read_legacy_checkpoint(path):
-    """The pickled checkpoint of a run written before 2026-12-14 (trusted by the caller)."""
-    file = pathlib.Path(path) / LEGACY_CHECKPOINT
-    try:
-        with open(file, "rb") as f:
-            state = pickle.load(f)
-    except Exception as error:  # a damaged pickle raises anything
-        raise RunDirectoryError(f"{file}: not a readable checkpoint ({error!r})") from error
-    if not isinstance(state, dict) or state.get("version") != _LEGACY_PICKLE_VERSION:
-        raise RunDirectoryError(f"{file}: unknown checkpoint version")
-    return dict(state, history=list(state["history"]))
-
-
 # -- locking and clean-up ------------------------------------------------------------------------
 
 
@@ -328,6 +314,21 @@ class _Lock:
             self.fd = None
 
     __del__ = close  # a Run dropped without close() releases its directory too
+
+
+def wait_for_writer(path, timeout=30.0):
+    """Waits (up to `timeout` s) while another process holds run `path`'s writer lock (a
+    worker of an interrupted sweep may still be exiting); RunDirectoryError naming the holder
+    after that."""
+    deadline = time.monotonic() + timeout
+    while True:
+        try:
+            _Lock(path).close()
+            return
+        except RunDirectoryError:
+            if time.monotonic() > deadline:
+                raise
+            time.sleep(0.2)
 
 
 def _remove_stale_temporaries(path):
@@ -396,19 +397,15 @@ class Run:
         return run
 
     @classmethod
-    def resume(cls, path, overrides=None, trust_pickle=False):
+    def resume(cls, path, overrides=None):
         """Continues the run in `path`; `overrides` (explicit settings) must agree with it,
-        except ``updates``, which may extend the run (not shrink it).
-
-        trust_pickle: read a ``checkpoint.pkl`` written before 2026-12-14 (a pickle can run
-        code: only for runs whose origin you trust); it is converted to checkpoint.npz.
-        """
+        except ``updates``, which may extend the run (not shrink it)."""
         path = pathlib.Path(path)
         written = read_config(path)
         lock = _Lock(path)
         try:
             _remove_stale_temporaries(path)
-            state = cls._read_state(path, trust_pickle)
+            state = cls._read_state(path)
             try:
                 config = written.resolved()
             except checks.SettingError as error:
@@ -444,16 +441,13 @@ class Run:
         return run
 
     @staticmethod
-    def _read_state(path, trust_pickle):
+    def _read_state(path):
         if (path / CHECKPOINT).is_file():
             return _read_checkpoint(path)
-        if (path / LEGACY_CHECKPOINT).is_file():
-            if not trust_pickle:
-                raise RunDirectoryError(
-                    f"{path / LEGACY_CHECKPOINT} is a pickle (a run written before 2026-12-14) "
-                    "and a pickle can run code, so it is not read; if you trust where the run "
-                    "comes from, resume it once with --trust-pickle to convert it")
-            return _read_legacy_checkpoint(path)
+        if (path / PICKLED_CHECKPOINT).is_file():
+            raise RunDirectoryError(
+                f"{path / PICKLED_CHECKPOINT} is a pickle, which hetpg never reads (a pickle "
+                "can run code): the run was written by a hetpg too old to resume")
         raise RunDirectoryError(f"{path} has a config but no {CHECKPOINT}: not resumable")
 
     def _repair(self):
@@ -464,7 +458,7 @@ class Run:
                 read_transitions(self.path, update)
             except RunDirectoryError:
                 log = self.trainer.update_transitions(update - 1, self.history[update - 1])
-                log.save(self.path / TRANSITIONS / f"update-{update:04d}.npz")
+                log.save(transition_file(self.path, update))
 
     @property
     def done(self):
@@ -473,7 +467,7 @@ class Run:
     def step(self):
         """One update; all its files written before it returns."""
         row, transitions = self.trainer.step()
-        transitions.save(self.path / TRANSITIONS / f"update-{self.trainer.update:04d}.npz")
+        transitions.save(transition_file(self.path, self.trainer.update))
         self.rows.append(row)
         self.history.append(self.trainer.policy.params)
         self._save()
@@ -495,5 +489,3 @@ class Run:
         write_policy(self.path, self.trainer.policy)
         write_policy_history(self.path, self.history)
         _write_checkpoint(self.path, self.trainer, self.rows, self.history)
-        if (self.path / LEGACY_CHECKPOINT).exists():
-            (self.path / LEGACY_CHECKPOINT).unlink()  # converted

@@ -54,7 +54,7 @@ import time
 from tqdm import tqdm
 
 from hetpg import checks, runs, runtime
-from hetpg.data import current_umask, write_atomic, write_json
+from hetpg.files import current_umask, write_atomic, write_json
 from hetpg.pg import Config
 
 SWEEP_LOG = "sweep.json"
@@ -137,7 +137,7 @@ class TrainTask:
         """
         config = cls.config(point.settings)
         if runs.is_run(folder):
-            _wait_for_writer(folder)
+            runs.wait_for_writer(folder)
             run = runs.Run.resume(folder, dataclasses.asdict(config))
         else:
             run = runs.Run.create(folder, config)
@@ -209,20 +209,6 @@ class ProbeTask:
     @staticmethod
     def summary(folder):
         return "probe"
-
-
-def _wait_for_writer(folder, timeout=30.0):
-    """Waits (up to `timeout` s) while another process holds run `folder`'s lock: a worker of
-    an interrupted sweep may still be exiting."""
-    deadline = time.monotonic() + timeout
-    while True:
-        try:
-            runs._Lock(folder).close()
-            return
-        except runs.RunDirectoryError:
-            if time.monotonic() > deadline:
-                raise
-            time.sleep(0.2)
 
 
 # -- one point, wherever it runs -----------------------------------------------------------------

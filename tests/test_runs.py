@@ -94,9 +94,9 @@ def test_a_planted_pickle_never_runs(tmp_path, reference):
     run = tmp_path / "run"
     run.mkdir()
     (run / runs.CONFIG).write_text((reference / runs.CONFIG).read_text())
-    (run / runs.LEGACY_CHECKPOINT).write_bytes(pickle.dumps(_Planted()))
+    (run / runs.PICKLED_CHECKPOINT).write_bytes(pickle.dumps(_Planted()))
     result = train("--out", run, "--resume")
-    assert result.returncode == 2 and "is a pickle" in result.stderr and "--trust-pickle" in result.stderr
+    assert result.returncode == 2 and "is a pickle, which hetpg never reads" in result.stderr
     # ... nor an object array inside an .npz checkpoint
     np.savez(run / runs.CHECKPOINT, meta=np.array([_Planted()], dtype=object))
     result = train("--out", run, "--resume")
@@ -110,21 +110,6 @@ def test_checkpoint_holds_no_object_arrays(reference):
         assert all(data[key].dtype != object for key in data.files)
         meta = json.loads(str(data["meta"]))
     assert meta["format"] == runs.CHECKPOINT_FORMAT and meta["update"] == 2
-
-
-def test_a_trusted_old_pickle_checkpoint_resumes_and_is_converted(tmp_path, reference):
-    old = tmp_path / "old"
-    runs.Run.create(old, Config(**{**TINY, "updates": 1})).close()
-    state = runs._read_checkpoint(old)
-    legacy = dict(version=1, config=state["config"], update=state["update"],
-                  params=state["params"], model=state["model"], data=state["data"],
-                  rows=state["rows"], history=state["history"])
-    (old / runs.CHECKPOINT).unlink()
-    (old / runs.LEGACY_CHECKPOINT).write_bytes(pickle.dumps(legacy))
-    result = train("--out", old, "--resume", "--updates", "2", "--trust-pickle")
-    assert result.returncode == 0, result.stderr
-    assert (old / runs.CHECKPOINT).is_file() and not (old / runs.LEGACY_CHECKPOINT).exists()
-    assert_same(old, reference)
 
 
 # 2. One writer ---------------------------------------------------------------------------------

@@ -44,8 +44,8 @@ def test_resumed_run_equals_uninterrupted(tmp_path):
     np.testing.assert_array_equal(runs.read_policy_history(tmp_path / "killed"),
                                   runs.read_policy_history(tmp_path / "whole"))
     for update in (1, 2, 3):
-        name = f"transitions/update-{update:04d}.npz"
-        a, b = Transitions.load(tmp_path / "killed" / name), Transitions.load(tmp_path / "whole" / name)
+        a = Transitions.load(runs.transition_file(tmp_path / "killed", update))
+        b = Transitions.load(runs.transition_file(tmp_path / "whole", update))
         np.testing.assert_array_equal(a.states, b.states)
         np.testing.assert_array_equal(a.next_states, b.next_states)
     killed_metrics = runs.read_metrics(tmp_path / "killed")

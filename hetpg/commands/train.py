@@ -1,6 +1,6 @@
 """Learns a policy for a suite task with the heteroscedastic or the standard GP model (Alg. 2).
 
-    hetpg-train --domain usv --model het --trajectories 10 --updates 200 --seed 0 \
+    hetpg-train --domain usv --model het --trajectories 10 --updates 200 --seed 0 \\
         --out runs/usv-het-n10-s0
     hetpg-train --out runs/usv-het-n10-s0 --resume      # continue a killed run
 
@@ -33,15 +33,15 @@ def parser():
     p.add_argument("--resume", action="store_true",
                    help="continue the run in --out (or only repair its files when it is done); "
                         "--updates may extend it")
-    p.add_argument("--trust-pickle", action="store_true",
-                   help="with --resume: read a checkpoint.pkl written before 2026-12-14 and "
-                        "convert it (a pickle can run code: only for runs you trust)")
     # One option per Config field, its type, choices and help from the field itself. Every
     # option defaults to None so that we know which ones were given (for --resume).
     for field in dataclasses.fields(Config):
         check = field.metadata["check"]
         choices = getattr(check, "choices", None)
-        kwargs = dict(choices=choices) if choices else dict(type=cli.TYPES[check])
+        if check is checks.flag:  # --accumulate / --no-accumulate
+            kwargs = dict(action=argparse.BooleanOptionalAction)
+        else:
+            kwargs = dict(choices=choices) if choices else dict(type=cli.TYPES[check])
         p.add_argument(option(field.name), default=None, **kwargs,
                        help=f"{field.metadata['help']} (default: {setting_default(field.name)})")
     return p
@@ -52,11 +52,9 @@ def main(argv=None):
     args = p.parse_args(argv)
     given = {f.name: getattr(args, f.name) for f in dataclasses.fields(Config)
              if getattr(args, f.name) is not None}
-    if args.trust_pickle and not args.resume:
-        p.error("--trust-pickle only applies with --resume")
     try:
         if args.resume:
-            run = Run.resume(args.out, given, trust_pickle=args.trust_pickle)
+            run = Run.resume(args.out, given)
         else:
             run = Run.create(args.out, Config(**given))
     except checks.SettingError as error:
@@ -86,8 +84,9 @@ def _train(run):
                         em=row["em_iterations"])
     bar.close()
     first, last = run.rows[0]["true_return"], run.rows[-1]["true_return"]
-    print(f"{run.path}: true return {first:.1f} (initial) -> {last:.1f} after "
-          f"{run.trainer.update} updates")
+    updates = run.trainer.update
+    print(f"{run.path}: true return {first:.1f} (initial) -> {last:.1f} after {updates} "
+          f"update{'' if updates == 1 else 's'}")
     return 0
 
 
