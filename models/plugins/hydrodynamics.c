@@ -32,6 +32,7 @@
 
 #include <mujoco/mujoco.h>
 
+#include "config.h"
 #include "hetpg_plugins.h"
 
 static const char* const kHydroNames[] = {"linear", "quadratic", "coupling", "rigidbody"};

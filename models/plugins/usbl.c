@@ -34,6 +34,7 @@
 
 #include <mujoco/mujoco.h>
 
+#include "config.h"
 #include "hetpg_plugins.h"
 
 #define USBL_NSTATE 2
