@@ -6,13 +6,48 @@
 Importing ``envs`` registers the C plugins ``hetpg.usbl`` and ``hetpg.hydrodynamics`` with MuJoCo
 (once) and, when Gymnasium is installed, the suite's Gymnasium ids (``envs.gym``).
 ``envs.ALL_TASKS`` lists every ``(domain, task)`` pair, ``envs.BENCHMARKING`` those tagged
-"benchmarking", as in ``dm_control.suite``. Rendering needs an OpenGL backend chosen by the entry
-point before dm_control is first imported (``MUJOCO_GL``, e.g. ``egl`` without a display).
+"benchmarking", as in ``dm_control.suite``.
+
+Rendering uses the OpenGL backend dm_control chooses when it is first imported: ``MUJOCO_GL``
+if the entry point set it (``egl`` without a display), else the first of GLFW > EGL > OSMesa
+that starts. ``envs`` sets no environment variable; it only makes a GLFW that cannot start
+count as not starting (``_import_dm_control_rendering``).
 """
 
 import importlib.util
+import os
+import sys
 
-from envs import _plugins
+
+def _import_dm_control_rendering():
+    """Imports ``dm_control._render`` (where dm_control picks its OpenGL backend) so that a GLFW
+    which cannot start skips to EGL, as dm_control's own order intends, silently.
+
+    Without a display, ``glfw.init()`` does not raise: pyGLFW's default ``ERROR_REPORTING =
+    "warn"`` turns the failure into a GLFWError warning on stderr, so dm_control keeps a GLFW
+    backend that cannot render, and a plain ``envs.load`` prints "X11: The DISPLAY environment
+    variable is missing" though nothing renders. pyGLFW's "raise" for the length of that one
+    import (restored after) makes ``glfw.init()`` raise, which dm_control takes as GLFW being
+    unavailable. Only when ``MUJOCO_GL`` is unset (an explicit choice stays the user's, warning
+    included) and dm_control has not chosen yet; no environment variable is set.
+    """
+    if "MUJOCO_GL" in os.environ or "dm_control._render" in sys.modules:
+        return
+    try:
+        import glfw
+    except ImportError:  # no GLFW library: dm_control skips GLFW on its own
+        return
+    previous = glfw.ERROR_REPORTING
+    glfw.ERROR_REPORTING = "raise"
+    try:
+        import dm_control._render  # noqa: F401
+    finally:
+        glfw.ERROR_REPORTING = previous
+
+
+_import_dm_control_rendering()
+
+from envs import _plugins  # noqa: E402
 
 _plugins.load()
 

@@ -135,7 +135,7 @@ def test_every_setting_is_checked_before_anything_is_written(tmp_path, settings,
 def test_command_line_errors_name_the_option(tmp_path):
     script = [sys.executable, "-m", "hetpg.commands.train", "--out", str(tmp_path / "r")]
     for args, option in ((["--seed", "-1"], "--seed"), (["--gamma", "2"], "--gamma"),
-                         (["--accumulate", "maybe"], "--accumulate")):
+                         (["--explore", "nan"], "--explore")):
         result = subprocess.run(script + args, capture_output=True, cwd=OUTSIDE, text=True,
                                 timeout=120)
         assert result.returncode == 2, result.stderr
@@ -166,3 +166,19 @@ def test_importing_the_library_changes_no_process_settings():
     assert result.returncode == 0, result.stderr
     changed, _ = json.loads(result.stdout)
     assert changed == {}  # nothing set or removed by importing the library
+
+
+def test_the_readme_snippet_runs_silently_without_a_display():
+    """Without MUJOCO_GL or a display, pyGLFW's glfw.init() used to warn "X11: The DISPLAY
+    environment variable is missing" on importing envs; now dm_control skips the GLFW that cannot
+    start, as its order intends, and rendering falls through to a headless backend."""
+    code = ("import os, glfw; before = dict(os.environ); import envs; "
+            "env = envs.load('usv', 'navigate', task_kwargs={'random': 0}); ts = env.reset(); "
+            "ts = env.step([0.1]); print(ts.observation['usbl'].shape, dict(os.environ) == before, "
+            "glfw.ERROR_REPORTING, env.physics.render(16, 16).shape)")
+    env = {k: v for k, v in __import__("os").environ.items() if k not in ("MUJOCO_GL", "DISPLAY")}
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, cwd=OUTSIDE,
+                            text=True, env=env, timeout=120)
+    assert result.returncode == 0, result.stderr
+    assert result.stderr == ""
+    assert result.stdout.split() == ["(3,)", "True", "warn", "(16,", "16,", "3)"]
