@@ -2,9 +2,11 @@
 
 argparse reports a failed type as a usage error that names the option, e.g. ``argument --seed:
 expected an integer >= 0, got -1``: the same words as ``Config`` and the library use.
+``option_message`` gives a library error found later the same form.
 """
 
 import argparse
+import pathlib
 
 from hetpg import checks
 
@@ -22,6 +24,25 @@ def _argument_type(parse, check, name):
 
     convert.__name__ = name  # argparse names the type in some messages
     return convert
+
+
+def existing_path(text):
+    """A path that exists: argparse says ``argument --run: runs/x does not exist`` otherwise,
+    before a reader could call it a damaged run."""
+    if not pathlib.Path(text).exists():
+        raise argparse.ArgumentTypeError(f"{text} does not exist")
+    return pathlib.Path(text)
+
+
+def option_message(error, options):
+    """The message of a library error, ``"name: expected ..."``, as argparse words its own:
+    ``"argument --name: expected ..."``, with `options` mapping the library's argument names to
+    the command's options. Unchanged when it names none of them."""
+    message = str(error)
+    name, separator, reason = message.partition(": ")
+    if separator and name in options:
+        return f"argument {options[name]}: {reason}"
+    return message
 
 
 def _flag_text(text):

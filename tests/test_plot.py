@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from hetpg import domains, plot
+from hetpg.commands import plot as plot_command
 from hetpg.pg import Config
 from hetpg.runs import (RunDirectoryError, write_config, write_metrics, write_policy,
                         write_policy_history)
@@ -141,8 +142,26 @@ def test_script_errors_without_traceback(tmp_path):
         [sys.executable, str(SCRIPT), "curves", str(tmp_path / "nowhere"), "--out",
          str(tmp_path / "x.png")], capture_output=True, text=True)
     assert result.returncode == 2
-    assert "nowhere" in result.stderr and "Traceback" not in result.stderr
+    assert f"argument RUN: {tmp_path / 'nowhere'} does not exist" in result.stderr
+    assert "Traceback" not in result.stderr
     assert not (tmp_path / "x.png").exists()
+
+
+@pytest.mark.parametrize("args, message", [
+    (["curves", "{tmp}/nowhere", "--out", "{tmp}/x.png"],
+     "argument RUN: {tmp}/nowhere does not exist"),
+    (["model-error", "{tmp}/empty", "{tmp}/nowhere", "--out", "{tmp}/x.png"],
+     "argument RUN: {tmp}/nowhere does not exist"),
+    (["curves", "{tmp}/empty", "--out", "{tmp}/x.svg"], "argument --out: expected a .png path"),
+    (["curves", "{tmp}/empty", "--out", "{tmp}/x.png"], "{tmp}/empty is not a hetpg run directory"),
+])
+def test_command_errors_name_the_argument(tmp_path, capsys, args, message):
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(SystemExit) as exit:
+        plot_command.main([a.format(tmp=tmp_path) for a in args])
+    assert exit.value.code == 2
+    assert message.format(tmp=tmp_path) in capsys.readouterr().err
+    assert [p.name for p in tmp_path.iterdir()] == ["empty"]
 
 
 def test_model_errors_name_the_file_when_columns_are_missing(tmp_path):

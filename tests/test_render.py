@@ -13,6 +13,7 @@ import pytest
 import envs
 from envs import common
 from hetpg import domains, render
+from hetpg.commands import render as render_command
 from hetpg.data import collect
 
 SCRIPT = pathlib.Path(__file__).resolve().parent.parent / "scripts" / "render.py"
@@ -124,4 +125,25 @@ def test_script_reports_a_missing_run_without_traceback(tmp_path):
         [sys.executable, str(SCRIPT), "--run", str(tmp_path / "nowhere"), "--out",
          str(tmp_path / "x.mp4")], capture_output=True, text=True)
     assert result.returncode == 2
-    assert "nowhere" in result.stderr and "Traceback" not in result.stderr
+    assert f"argument --run: {tmp_path / 'nowhere'} does not exist" in result.stderr
+    assert "Traceback" not in result.stderr
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--domain", "usv", "--out", "{tmp}/x.avi"],
+     "argument --out: expected a .mp4 or .gif file or a folder for PNG frames, got '{tmp}/x.avi'"),
+    (["--run", "{tmp}/nowhere", "--out", "{tmp}/x.mp4"],
+     "argument --run: {tmp}/nowhere does not exist"),
+    (["--run", "{tmp}/empty", "--out", "{tmp}/x.mp4"],
+     "argument --run: {tmp}/empty is not a hetpg run directory"),
+    (["--domain", "usv", "--camera", "nope", "--out", "{tmp}/x.gif"],
+     "argument --camera: the model has no camera 'nope'"),
+])
+def test_command_errors_name_the_option(tmp_path, capsys, args, message):
+    (tmp_path / "empty").mkdir()
+    argv = [a.format(tmp=tmp_path) for a in args] + ["--no-progress"]
+    with pytest.raises(SystemExit) as exit:
+        render_command.main(argv)
+    assert exit.value.code == 2
+    assert f"hetpg-render: error: {message.format(tmp=tmp_path)}" in capsys.readouterr().err
+    assert [p.name for p in tmp_path.iterdir()] == ["empty"]

@@ -15,8 +15,15 @@ import pathlib
 import sys
 
 from hetpg import plot
-from hetpg.cli import non_negative_int
+from hetpg.cli import existing_path, non_negative_int
 from hetpg.runs import RunDirectoryError
+
+
+def png(text):
+    """--out's type: a .png path (a PDF, with --pdf, goes beside it)."""
+    if pathlib.Path(text).suffix.lower() != ".png":
+        raise argparse.ArgumentTypeError(f"expected a .png path, got {text}")
+    return pathlib.Path(text)
 
 
 def parser():
@@ -27,9 +34,9 @@ def parser():
 
     def common(name, help, many=True):
         s = sub.add_parser(name, help=help)
-        s.add_argument("runs", nargs="+" if many else 1, type=pathlib.Path, metavar="RUN",
+        s.add_argument("runs", nargs="+" if many else 1, type=existing_path, metavar="RUN",
                        help="run directory" + ("(s)" if many else ""))
-        s.add_argument("--out", type=pathlib.Path, required=True, help="PNG file")
+        s.add_argument("--out", type=png, required=True, help="PNG file")
         s.add_argument("--pdf", action="store_true", help="also write a PDF beside the PNG")
         return s
 
@@ -60,8 +67,6 @@ def make_figure(args):
 def main(argv=None):
     p = parser()
     args = p.parse_args(argv)
-    if args.out.suffix.lower() != ".png":
-        p.error(f"--out: expected a .png path, got {args.out}")
     try:
         fig = make_figure(args)
         written = plot.save_figure(fig, args.out, pdf=args.pdf)

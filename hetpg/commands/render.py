@@ -14,12 +14,12 @@ MUJOCO_GL defaults to egl without a display; set MUJOCO_GL=osmesa for the softwa
 
 import argparse
 import os
-import pathlib
 import sys
 
 try:
     from hetpg import domains, render
-    from hetpg.cli import non_negative_int, positive_float, positive_int
+    from hetpg.cli import (existing_path, non_negative_int, option_message, positive_float,
+                           positive_int)
     from hetpg.runs import RunDirectoryError, read_config, read_policy
 except (ImportError, RuntimeError, OSError) as _error:
     # mujoco refuses an unknown MUJOCO_GL, and dm_control an unusable EGL, when first imported.
@@ -31,14 +31,29 @@ except (ImportError, RuntimeError, OSError) as _error:
              "fallback: apt-get install libosmesa6 and run with MUJOCO_GL=osmesa.")
 
 
+# render_video's arguments that name an option in their errors ("camera: the model has no ...").
+OPTIONS = {"out": "--out", "camera": "--camera", "width": "--width", "height": "--height",
+           "width/height": "--width/--height", "fps": "--fps", "episodes": "--episodes",
+           "steps": "--steps"}
+
+
+def output(text):
+    """--out's type: a format render_video writes, checked before anything renders."""
+    try:
+        render.output_format(text)
+    except ValueError as error:  # "out: expected ..."; argparse puts "argument --out: " first
+        raise argparse.ArgumentTypeError(str(error).removeprefix("out: ")) from None
+    return text
+
+
 def parser():
     p = argparse.ArgumentParser(prog="hetpg-render", description=__doc__.splitlines()[0],
                                 formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    p.add_argument("--run", type=pathlib.Path, default=None,
+    p.add_argument("--run", type=existing_path, default=None,
                    help="run directory: render its final policy (policy.npz)")
     p.add_argument("--domain", choices=domains.NAMES, default=None,
                    help="domain (with no --run: its default initial policy)")
-    p.add_argument("--out", required=True,
+    p.add_argument("--out", type=output, required=True,
                    help="output: .mp4 (H.264), .gif, or a folder (no suffix / trailing /) of PNGs")
     p.add_argument("--camera", default=render.DEFAULT_CAMERA, help="model camera name")
     p.add_argument("--width", type=positive_int, default=640)
@@ -65,10 +80,10 @@ def policy_to_render(args, p):
         config = read_config(args.run)
         policy = read_policy(args.run)
     except (RunDirectoryError, ValueError, OSError, KeyError) as error:
-        p.error(f"--run {args.run}: {error}")
+        p.error(f"argument --run: {error}")
     if args.domain is not None and args.domain != config.domain:
-        p.error(f"--domain {args.domain} contradicts the run's domain {config.domain!r} "
-                f"({args.run}/config.json)")
+        p.error(f"argument --domain: {args.domain} contradicts the run's domain "
+                f"{config.domain!r} ({args.run}/config.json)")
     return config.domain, policy, config.horizon
 
 
@@ -84,7 +99,7 @@ def main(argv=None):
     except render.RenderBackendError as error:
         p.exit(2, f"{p.prog}: error: {error}\n")
     except ValueError as error:
-        p.error(str(error))
+        p.error(option_message(error, OPTIONS))
     returns = ", ".join(f"{r:.1f}" for r in result.returns)
     print(f"{result.path}: {result.frames} frames {result.width}x{result.height} at "
           f"{result.fps:g} fps ({result.format}); true return per episode: {returns}")
