@@ -100,6 +100,8 @@ def _config_from_values(values, source):
 def read_config(path):
     """The Config of run `path` as written (unset settings None)."""
     path = pathlib.Path(path)
+    if not path.exists():
+        raise RunDirectoryError(f"{path} does not exist")
     if not is_run(path):
         raise RunDirectoryError(f"{path} is not a hetpg run directory (no {CONFIG})")
     try:

@@ -78,7 +78,7 @@ def test_run_directory_contents(tmp_path):
                    "model_mse", "mse_x", "mse_y_dot"):
         assert column in metrics
     assert np.all(np.isfinite(metrics["true_return"]))
-    log = Transitions.load(tmp_path / "run" / "transitions" / "update-0003.npz")
+    log = Transitions.load(runs.transition_file(tmp_path / "run", 3))
     assert len(log) == 3 * 20 and log.n_episodes == 3
     policy = runs.read_policy(tmp_path / "run")
     np.testing.assert_array_equal(policy.params, run.trainer.policy.params)
@@ -87,6 +87,8 @@ def test_run_directory_contents(tmp_path):
 def test_bad_run_directories_are_refused(tmp_path):
     with pytest.raises(runs.RunDirectoryError, match="not a hetpg run directory"):
         runs.Run.resume(tmp_path)
+    with pytest.raises(runs.RunDirectoryError, match="nope does not exist"):
+        runs.Run.resume(tmp_path / "nope")
     (tmp_path / "junk").mkdir()
     (tmp_path / "junk" / "notes.txt").write_text("hello")
     with pytest.raises(runs.RunDirectoryError, match="not empty"):
