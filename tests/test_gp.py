@@ -1,6 +1,7 @@
 """Tests of hetpg.gp against independent truths: scikit-learn, finite differences, dense algebra,
-and statistical bounds on synthetic heteroscedastic data. The numerics themselves (evidence,
-gradient, Cholesky, conditioning) are tested in test_kernels.py."""
+and statistical bounds on synthetic heteroscedastic data. The numerics themselves are tested in
+test_gp_linalg.py, test_gp_evidence.py and test_gp_search.py, every option combination in
+test_gp_combinations.py, the saved state in test_gp_state.py."""
 
 import pickle
 import warnings
@@ -582,52 +583,38 @@ def test_e_step_from_the_m_step_point_equals_a_fresh_posterior():
     predictive computed afresh (Posterior), so z is the same to rounding."""
     rng = np.random.default_rng(1)
     X, y = _sine_data(rng, 80)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", ConvergenceWarning)
-        hgp = HeteroscedasticGP(seed=0, max_iter=3).fit(X, y)
-    theta, noise = hgp.f_hyperparameters_[0], hgp._train_noise[:, 0]
     base = np.random.default_rng(5).standard_normal((80, 100))
-    point = hgp._evidence(0, noise).point(theta, keep_factor=False)
-    point.gradient()
-    np.testing.assert_allclose(hgp._e_step(theta, noise, base, 0, point),
-                               hgp._e_step(theta, noise, base, 0), rtol=1e-10, atol=1e-10)
+    for estimator in ESTIMATORS:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", ConvergenceWarning)
+            hgp = HeteroscedasticGP(seed=0, max_iter=3, estimator=estimator).fit(X, y)
+        theta, noise = hgp.f_hyperparameters_[0], hgp._train_noise[:, 0]
+        point = hgp._evidence(0, noise).point(theta, keep_factor=False)
+        point.gradient()
+        from_point = hgp._training_posterior(theta, noise, 0, point)
+        fresh = hgp._training_posterior(theta, noise, 0)
+        for a, b in zip(from_point, fresh):
+            np.testing.assert_allclose(a, b, rtol=1e-10, atol=1e-10)
+        z = [hgp._estimator.observations(hgp._Y[:, 0], *posterior, noise, base)
+             for posterior in (from_point, fresh)]
+        for a, b in zip(*z):
+            np.testing.assert_allclose(a, b, rtol=1e-10, atol=1e-10)
 
 
-def test_search_setting_is_checked_and_only_l_bfgs_b_with_h_first_carries():
-    with pytest.raises(ValueError, match="search must be one of"):
-        HeteroscedasticGP(search="fast")
+def test_only_a_carried_search_carries_curvature():
     X, y = _sine_data(np.random.default_rng(4), 40)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ConvergenceWarning)
         cg = HeteroscedasticGP(seed=0, max_iter=2, optimizer="CG").fit(X, y)
-    assert not cg._carries() and cg._f_curvature == [None]
-    assert not HeteroscedasticGP(h_optimize="every")._carries()
-    assert HeteroscedasticGP(h_optimize="first")._carries()
+        carried = HeteroscedasticGP(seed=0, max_iter=2, estimator="paper",
+                                    h_optimize="first").fit(X, y)
+    assert cg.search == "full" and cg._f_curvature == [None] and cg._h_curvature == [None]
+    assert carried.search == "carried"
+    assert carried._f_curvature[0].shape == (2, 2) and carried._h_curvature[0].shape == (3, 3)
 
 
 # ------------------------------------------------------------------------------------------------
 # estimator="leverage": z without sampling, unbiased, with its known noise
-
-
-def test_leverage_moments_are_the_log_chi_square_ones_at_full_leverage_and_match_monte_carlo():
-    """b(1) = digamma(1/2) + log 2 and v(1) = pi^2 / 2 (the log-chi-square bias and variance),
-    b(0) = v(0) = 0, and at rho = 0.3, 0.9, 0.999 the Monte-Carlo mean and variance of
-    log(rho u^2 + 1 - rho) over 2e6 draws, within 5 standard errors (plus the 1e-3
-    interpolation error)."""
-    from scipy.special import digamma
-
-    b, v = leverage_moments(np.array([1.0, 0.0]))
-    assert b[0] == pytest.approx(digamma(0.5) + np.log(2.0), abs=1e-9)
-    assert v[0] == pytest.approx(np.pi ** 2 / 2, abs=1e-9)
-    assert b[1] == pytest.approx(0.0, abs=1e-12) and v[1] == pytest.approx(0.0, abs=1e-12)
-    u = np.random.default_rng(0).standard_normal(2_000_000)
-    for rho in (0.3, 0.9, 0.999):
-        logs = np.log(rho * u ** 2 + 1.0 - rho)
-        (b,), (v,) = leverage_moments(np.array([rho]))
-        se_mean = logs.std() / np.sqrt(u.size)
-        se_var = np.sqrt(np.mean((logs - logs.mean()) ** 4) - logs.var() ** 2) / np.sqrt(u.size)
-        assert abs(b - logs.mean()) < 5 * se_mean + 1e-3, rho
-        assert abs(v - logs.var()) < 5 * se_var + 1e-3, rho
 
 
 def test_leverage_e_step_is_the_exact_expectation_with_its_bias_removed():

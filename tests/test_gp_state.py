@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from hetpg.gp import GP, STATE_VERSION, ConvergenceWarning, HeteroscedasticGP, from_state
+from hetpg.gp.state import LAYOUTS
 
 JSON_TYPES = (str, int, float, bool, type(None))
 
@@ -88,7 +89,7 @@ def test_restored_model_is_bit_identical(fitted, transport, tmp_path):
     assert type(restored) is type(model)
     Xq = np.random.default_rng(1).uniform(0.0, 9.0, (23, model.n_features_in_))
     _assert_identical(_observables(restored, Xq), _observables(model, Xq))
-    settings = [name for name, _ in type(model)._STATE_SETTINGS]
+    settings = [name for name, _ in LAYOUTS[type(model).__name__].settings]
     assert [getattr(restored, s) for s in settings] == [getattr(model, s) for s in settings]
     # the restored model's state is the saved one
     again = restored.state()
@@ -180,7 +181,7 @@ def _nan_at_first(a):
 @pytest.mark.parametrize("cls, change, match", [
     ("GP", _without("format"), "no key 'format'"),
     ("GP", _with("format", "sklearn"), "'format' is 'sklearn'; expected 'hetpg.gp'"),
-    ("GP", _with("version", 3), "'version' is 3; this hetpg reads versions 1 and 2"),
+    ("GP", _with("version", 3), "'version' is 3; this hetpg reads version 2 only$"),
     ("GP", _with("version", True), "'version' is True"),
     ("GP", _with("class", "SVR"), "'class' is 'SVR'; expected one of"),
     ("GP", _with("class", ["GP"]), "'class' is \\['GP'\\]; expected one of"),
@@ -233,30 +234,39 @@ def test_state_scalars_may_be_numpy_scalars(states):
                for k, v in states["HeteroscedasticGP"].items())
 
 
-def test_a_version_1_state_loads_and_warm_starts_without_curvature():
-    """A model saved before the carried search (version 1: no search, no curvatures) restores
-    as search="carried" with nothing carried; a warm start from it then begins with
-    L-BFGS-B, as a cold maximisation does, and equals one from the same model stripped of
-    its curvatures."""
+def test_a_version_1_state_is_refused_naming_the_version():
+    """Version 1 (before the carried search: no search, estimator, h_restarts, curvatures or
+    z_noise) is no longer read, whatever keys it has."""
     X, Y = _data(0, **DATASETS["m3"])
     state = _fit(HeteroscedasticGP(seed=0, max_iter=2, estimator="paper", h_optimize="first"),
                  X, Y).state()
-    assert np.any(state["f_curvature"]) and np.any(state["h_curvature"])  # something carried
     old = {k: v for k, v in state.items()
            if k not in ("search", "estimator", "h_restarts", "f_curvature", "h_curvature",
                         "z_noise")}
-    old["version"] = 1
-    restored = from_state(old)
-    assert (restored.search, restored.estimator, restored.h_restarts) == ("carried", "paper", 0)
-    assert restored._f_curvature == [None] * 3 and restored._h_curvature == [None] * 3
-    stripped = from_state({**state, "f_curvature": 0 * state["f_curvature"],
-                           "h_curvature": 0 * state["h_curvature"]})
-    X2, Y2 = _data(7, **DATASETS["m3"])
-    a = _fit(HeteroscedasticGP(seed=1, max_iter=2, estimator="paper", h_optimize="first"), X2,
-             Y2, init=restored)
-    b = _fit(HeteroscedasticGP(seed=1, max_iter=2, estimator="paper", h_optimize="first"), X2,
-             Y2, init=stripped)
+    for version_1 in ({**old, "version": 1}, {**state, "version": 1}):
+        with pytest.raises(ValueError, match="state key 'version' is 1; this hetpg reads "
+                                             "version 2 only \\(version 1, written before"):
+            from_state(version_1)
+
+
+def test_a_state_that_says_carried_where_the_em_searched_in_full_is_read_as_full(tmp_path):
+    """Before the constructor resolved search, a model that could not carry (here
+    estimator="paper", whose h_optimize is "every") was saved with search="carried" and
+    searched in full: such a state restores as search="full" and predicts and warm-starts bit
+    for bit as the model saved (a refit with search="full" is what its EM ran)."""
+    X, Y = _data(0, **DATASETS["m3"])
+    model = _fit(HeteroscedasticGP(seed=0, max_iter=3, estimator="paper"), X, Y)
+    assert model.search == "full" and model.h_optimize == "every"
+    written_before = {**_through_checkpoint(model.state(), tmp_path), "search": "carried"}
+    restored = from_state(written_before)
+    assert restored.search == "full"
     Xq = np.random.default_rng(2).uniform(0.0, 9.0, (5, 3))
-    _assert_identical(_observables(a, Xq), _observables(b, Xq))
-    with pytest.raises(ValueError, match="version 1 has the key 'search'"):
-        from_state({**old, "search": "carried"})
+    _assert_identical(_observables(restored, Xq), _observables(model, Xq))
+    X2, Y2 = _data(7, **DATASETS["m3"])
+    refits = [_fit(HeteroscedasticGP(seed=1, max_iter=2, estimator="paper"), X2, Y2, init=m)
+              for m in (model, restored)]
+    _assert_identical(*(_observables(r, Xq) for r in refits))
+    # a combination that carries keeps its search
+    carried = _fit(HeteroscedasticGP(seed=0, max_iter=2, estimator="paper", h_optimize="first"),
+                   X, Y)
+    assert from_state(carried.state()).search == "carried"
