@@ -102,12 +102,12 @@ def _lapack_unit(n, repeats=9):
 
 @contextlib.contextmanager
 def _counting_evidence():
-    """Counts hetpg.kernels.EvidencePoint factorisations and gradients while active: yields a
+    """Counts hetpg.gp.evidence.EvidencePoint factorisations and gradients while active: yields a
     dict {"factorisations": int, "gradients": int} (value_and_grad counts too)."""
-    from hetpg import kernels
+    from hetpg.gp import evidence
 
     counts = {"factorisations": 0, "gradients": 0}
-    cls = kernels.EvidencePoint
+    cls = evidence.EvidencePoint
     init, gradient = cls.__init__, cls.gradient
 
     def counted_init(point, *args, **kwargs):
@@ -129,11 +129,11 @@ def _counting_evidence():
 def bench_hetgp(args):
     """HeteroscedasticGP, 4 outputs: cold fit, then warm refit on a new draw of the same size.
 
-    Both searches (search="carried", the default, and "full", a full L-BFGS-B every
-    maximisation, the reference) and both E-step settings (h_optimize="first", the learner's,
-    and "every"), with estimator="paper" (the learner's; the calibration section compares the
-    estimators). Fits in LAPACK units (u, see _lapack_unit, measured in this run), with the
-    EM iterations and the evidence gradients per output that explain them.
+    Both searches (search="carried", the learner's, and "full", a full L-BFGS-B every
+    maximisation, the reference) with h_optimize="first" (the learner's), and "full" with
+    "every" (which cannot carry), with estimator="paper" (the learner's; the calibration
+    section compares the estimators). Fits in LAPACK units (u, see _lapack_unit, measured in
+    this run), with the EM iterations and the evidence gradients per output that explain them.
     """
     rows = []
     for n in ([100, 200] if args.quick else [200, 400, 800]):
@@ -144,7 +144,7 @@ def bench_hetgp(args):
         m = Y.shape[1]
         for mode in ("first", "every"):
             reference = None
-            for search in ("full", "carried"):
+            for search in ("full", "carried") if mode == "first" else ("full",):
                 with warnings.catch_warnings(), _counting_evidence() as counts:
                     warnings.simplefilter("ignore", ConvergenceWarning)
                     cold, t_cold = _timed(lambda: HeteroscedasticGP(
