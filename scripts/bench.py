@@ -479,22 +479,57 @@ def bench_render(args):
     return rows
 
 
+class ProbeTask:
+    """A sweep task (``hetpg.sweeps.Point``) for measuring a backend's per-run overhead: sleeps
+    ``seconds`` and sends back ``size`` bytes (a 200-update run's small files are ~100 kB).
+    Never finished, so every sweep runs it again. At module level, not in main: a pool's
+    forkserver worker imports this script as ``__mp_main__`` to unpickle it (Ray ships it by
+    value)."""
+
+    FILE = "probe.bin"
+
+    @staticmethod
+    def check(settings):
+        from hetpg import checks
+
+        checks.non_negative_float("seconds", settings["seconds"])
+        checks.non_negative_int("size", settings["size"])
+
+    @staticmethod
+    def cost(settings):
+        return settings["seconds"]
+
+    @classmethod
+    def run(cls, point, folder, on_update=None):
+        time.sleep(point.settings["seconds"])
+        return {cls.FILE: os.urandom(point.settings["size"])}
+
+    @staticmethod
+    def finished(point, folder):
+        return False
+
+    @staticmethod
+    def summary(folder):
+        return "probe"
+
+
 def bench_sweep(args):
     """hetpg-reproduce's sweeps on each backend (in-process, 2-worker pool, local Ray): the quick
     grid (``all --quick``, runs of about half a second) for wall time, and overhead probes of
-    5 s (``sweeps.ProbeTask``), for per-run overhead against run time.
+    5 s (``ProbeTask``), for per-run overhead against run time.
     Overhead is submitted to written, less the run itself: serialisation, shipping the results
     and, in a worker's first run, the worker's start."""
     import statistics
 
-    from hetpg import experiments, sweeps
+    from hetpg import sweeps
+    from hetpg.experiments import registry
+    from hetpg.experiments.base import points_of
 
-    grid = experiments.points_of(
-        [e for figure in experiments.FIGURES for e in experiments.build(figure, quick=True)])
+    grid = points_of([e for kind in registry.KINDS.values() for e in kind.build(quick=True)])
     # Paper-scale runs here: Fig. 3a model tests 0.14-691 s (median 0.3 s at N = 1), Fig. 2 runs
     # 32-1643 s. A probe sleeps 5 s and sends back a 200-update run's ~100 kB of small files.
     probe_seconds, probes = (1.0, 4) if args.quick else (5.0, 8)
-    probe = [sweeps.Point("probe", f"p{i}", sweeps.ProbeTask,
+    probe = [sweeps.Point("probe", f"p{i}", ProbeTask,
                           dict(seconds=probe_seconds, size=100_000)) for i in range(probes)]
     if args.quick:
         grid = grid[:8]

@@ -9,12 +9,19 @@ import pathlib
 import shutil
 import subprocess
 import sys
+import tempfile
 
 import numpy as np
 import pytest
 
-from hetpg import domains, experiments, sweeps
+from hetpg import domains, sweeps
 from hetpg.commands import reproduce
+from hetpg.experiments import registry
+from hetpg.experiments.base import Scale, grid, points_of
+from hetpg.experiments.model_test import (model_test, no_change_errors, random_policy_data,
+                                          trajectory_errors)
+from hetpg.experiments.tasks import ModelErrorTask, TrainTask
+from hetpg.experiments.training import TrainingFigure, trial_checkpoints
 from hetpg.pg import Config
 from hetpg.runs import write_config, write_metrics, write_policy, write_policy_history
 
@@ -66,28 +73,75 @@ def test_the_script_is_the_console_command():
     assert installed.stdout == script.stdout
 
 
+def test_the_subcommands_come_from_the_registry(monkeypatch, capsys):
+    kind = TrainingFigure(
+        "figx", ("point", "usv"), help="a kind of this test only",
+        paper=Scale((3,), 1, 2), quick=Scale((1,), 1, 1))
+    monkeypatch.setitem(registry.KINDS, "figx", kind)
+    p = reproduce.parser()
+    assert "{fig2,fig3a,fig3b,fig4,figx,all}" in p.format_help()
+    assert "a kind of this test only" in p.format_help()
+    (experiment,) = reproduce.build_experiments(p.parse_args(["figx", "--domain", "usv",
+                                                              "--quick"]))
+    assert experiment.kind is kind and experiment.name == "figx-usv-quick"
+    assert [(q.key, q.settings["updates"]) for q in experiment.points] == [
+        ("figx-usv-quick/usv-het-n1-t0", 1), ("figx-usv-quick/usv-gp-n1-t0", 1)]
+    every = reproduce.build_experiments(p.parse_args(["all"]))
+    assert [e.name for e in every][-2:] == ["figx-point", "figx-usv"]
+    with pytest.raises(SystemExit):
+        p.parse_args(["figx", "--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    assert "a kind of this test only. The paper's grid: N = 3; 1 trials; U = 2 (--quick: N = 1; " \
+           "1 trials; U = 1)." in text
+    assert "U of the training runs (fig2, fig3b, fig4, figx)" in text
+    with pytest.raises(SystemExit):
+        p.parse_args(["figx", "--domain", "auv"])
+    assert "argument --domain: invalid choice: 'auv'" in capsys.readouterr().err
+
+
+def test_the_tasks_import_without_the_figures():
+    # A sweep's worker unpickles its task: it needs the training code, not matplotlib.
+    code = "import sys, hetpg.experiments.tasks\nprint(' '.join(sys.modules))"
+    loaded = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                            timeout=120, cwd=tempfile.gettempdir(), check=True).stdout.split()
+    assert "hetpg.pg" in loaded and "hetpg.runs" in loaded
+    assert not {"matplotlib", "hetpg.plot", "hetpg.experiments.registry"} & set(loaded)
+
+
+def test_grid_names_runs_deterministically_and_trial_t_is_seed_t():
+    points = grid("fig2-usv", TrainTask, ["usv"], ["het", "gp"], [5, 10],
+                              3, updates=7)
+    assert len(points) == 12 and len({p.key for p in points}) == 12
+    point = next(p for p in points if p.name == "usv-gp-n10-t2")
+    assert point.settings == dict(domain="usv", model="gp", trajectories=10, seed=2, updates=7)
+    assert point.key == "fig2-usv/usv-gp-n10-t2" and point.task is TrainTask
+
+
 def test_paper_and_quick_grids():
-    fig2 = experiments.build("fig2")
+    fig2 = registry.get("fig2").build()
     assert [e.name for e in fig2] == ["fig2-point", "fig2-usv"]
-    assert len(experiments.points_of(fig2)) == 120  # 2 domains x 2 models x 3 N x 10 trials
-    assert {p.settings["updates"] for p in experiments.points_of(fig2)} == {200}
-    (fig3a,) = experiments.build("fig3a", "auv")
+    assert len(points_of(fig2)) == 120  # 2 domains x 2 models x 3 N x 10 trials
+    assert {p.settings["updates"] for p in points_of(fig2)} == {200}
+    (fig3a,) = registry.get("fig3a").build("auv")
     assert len(fig3a.points) == 2 * 20 * 10
     assert fig3a.points[0].settings == dict(domain="auv", model="het", trajectories=1, seed=0,
                                             horizon=20, tol=1e-4, max_iter=1000, n_samples=100)
-    (fig3b,) = experiments.build("fig3b", updates=50)
+    assert {p.task for p in fig3a.points} == {ModelErrorTask}
+    (fig3b,) = registry.get("fig3b").build(updates=50)
     assert {(p.settings["trajectories"], p.settings["horizon"], p.settings["updates"])
             for p in fig3b.points} == {(5, 100, 50)}
-    (gp_only,) = experiments.build("fig3b", models=["gp"])
+    (gp_only,) = registry.get("fig3b").build(models=["gp"])
     assert [p.key for p in gp_only.points] == [f"fig3b-auv/auv-gp-n5-t{t}" for t in range(10)]
-    assert [p.key for p in experiments.covering(gp_only).points] == [
+    assert [p.key for p in gp_only.kind.covering(gp_only).points] == [
         p.key for p in gp_only.points] + [f"fig3b-auv/auv-het-n5-t{t}" for t in range(10)]
-    (fig4,) = experiments.build("fig4", "usv")
+    (fig4,) = registry.get("fig4").build("usv")
     assert [p.key for p in fig4.points] == ["fig2-usv/usv-het-n10-t0"]
-    quick = experiments.build("fig2", quick=True)
+    quick = registry.get("fig2").build(quick=True)
     assert all(e.name.endswith("-quick") for e in quick)
-    every = [e for f in experiments.FIGURES for e in experiments.build(f, quick=True)]
-    assert len(experiments.points_of(every)) == 48  # fig4 shares fig2's runs
+    every = [e for kind in registry.KINDS.values() for e in kind.build(quick=True)]
+    assert len(points_of(every)) == 48  # fig4 shares fig2's runs
+    with pytest.raises(ValueError, match="figure: expected one of"):
+        registry.get("fig5")
 
 
 # -- tables of hand-made results -------------------------------------------------------------------
@@ -116,7 +170,7 @@ def make_run(folder, model, trial, returns, closest, mse, trajectories=5):
 
 
 def test_the_fig2_table_of_hand_made_runs(tmp_path):
-    (experiment,) = experiments.build("fig2", "usv", trials=3, updates=U, trajectories=[5])
+    (experiment,) = registry.get("fig2").build("usv", trials=3, updates=U, trajectories=[5])
     results = tmp_path / "results"
     far = [50.0] * (U + 1)
     het = {0: ([-900, -500, -300, -200, -100], [60, 40, 8, 9, 5]),     # reached at 2, stays
@@ -132,7 +186,7 @@ def test_the_fig2_table_of_hand_made_runs(tmp_path):
     make_run(short, "gp", 1, [-900] * (U + 1), far, mse=10.0)
     lines = (short / "metrics.csv").read_text().splitlines(keepends=True)
     (short / "metrics.csv").write_text("".join(lines[:-1]))
-    written = experiments.summarise(experiment, results)
+    written = experiment.kind.summarise(experiment, results)
     assert [p.name for p in written] == ["fig2-usv.csv", "fig2-usv-trials.csv", "fig2-usv.png"]
     with open(results / "fig2-usv.csv") as f:
         het_row, gp_row = list(csv.DictReader(f))
@@ -162,22 +216,22 @@ def test_the_fig2_table_of_hand_made_runs(tmp_path):
     # one row per finished run, het before gp, by trial; the cut-short gp run is left out
     assert [r["run"] for r in trials] == [f"fig2-usv/usv-het-n5-t{t}" for t in range(3)] + [
         "fig2-usv/usv-gp-n5-t0"]
-    assert experiments.trial_checkpoints(U) == [0, 1, 2, 3, 4]
-    assert experiments.trial_checkpoints(200) == [0, 25, 50, 100, 150, 200]
+    assert trial_checkpoints(U) == [0, 1, 2, 3, 4]
+    assert trial_checkpoints(200) == [0, 25, 50, 100, 150, 200]
     assert [float(trials[2][f"return_at_{u}"]) for u in range(U + 1)] == het[2][0]
     assert [(r["first_in_region"], r["converged"], r["final_distance"], r["closest_distance"])
             for r in trials] == [("2", "1", "6", "5"), ("3", "1", "8", "7"),
                                  ("2", "0", "21", "20"), ("", "0", "51", "50")]
     assert float(trials[0]["run_seconds"]) == pytest.approx(4 * 2.0)
     # the docs' Markdown tables show the same numbers (SE 100 / sqrt(3) = 57.7; closest 32 / 3)
-    text = experiments.markdown(experiment, results)
+    text = experiment.kind.markdown(experiment, results)
     assert ("| het | 5 | 3 | -900 | -200 ± 58 | -200 | 10.7 | 3 / 3 | 2.3 ± 0.3 | 2 / 3 | 8 |"
             in text)
     assert "| gp | 5 | 1 | -900 | -700 | -700 | 50.0 | 0 / 1 | - | 0 / 1 | 8 |" in text
     assert "true return after 0 / 1 / 2 / 3 / 4 |" in text
     assert "| het | 5 | 2 | -900 / -700 / -500 / -400 / -300 | 20.0 | 2 | no | 8 |" in text
     (results / "fig2-usv-trials.csv").unlink()  # without the per-run CSV: the table alone
-    assert experiments.markdown(experiment, results) == text.split("\n\n")[0]
+    assert experiment.kind.markdown(experiment, results) == text.split("\n\n")[0]
 
 
 def test_a_sweep_of_part_of_a_grid_tabulates_every_finished_run(tmp_path, capsys):
@@ -199,14 +253,14 @@ def test_a_sweep_of_part_of_a_grid_tabulates_every_finished_run(tmp_path, capsys
     with open(results / "fig2-usv-trials.csv") as f:
         assert len(list(csv.DictReader(f))) == 4
     # the library call tabulates the experiment it is given: the part alone
-    (part,) = experiments.build("fig2", "usv", trials=1, updates=U, trajectories=[5])
-    experiments.summarise(part, results)
+    (part,) = registry.get("fig2").build("usv", trials=1, updates=U, trajectories=[5])
+    part.kind.summarise(part, results)
     with open(results / "fig2-usv.csv") as f:
         assert [r["trials"] for r in csv.DictReader(f)] == ["1"]
 
 
 def test_the_fig3a_table_of_hand_made_model_tests(tmp_path):
-    (experiment,) = experiments.build("fig3a", "point", trials=2, trajectories=[1, 3])
+    (experiment,) = registry.get("fig3a").build("point", trials=2, trajectories=[1, 3])
     results = tmp_path / "results"
     names = domains.get("point").state_names
     for point in experiment.points:
@@ -217,8 +271,8 @@ def test_the_fig3a_table_of_hand_made_model_tests(tmp_path):
         base = {"x": 4.0 + 2 * t, "x_dot": 0.5, "y": 2.0 + 2 * t, "y_dot": 0.25}
         base = {k: v * (2 if gp else 1) for k, v in base.items()}
         em = None if gp else [8, 12][t]
-        result = dict(format=experiments.ModelErrorTask.FORMAT,
-                      version=experiments.ModelErrorTask.VERSION, settings=point.settings,
+        result = dict(format=ModelErrorTask.FORMAT,
+                      version=ModelErrorTask.VERSION, settings=point.settings,
                       state_names=list(names), n_train=20 * n, fit_seconds=1.0,
                       em_iterations=em, em_iterations_per_output=None,
                       em_converged=None if em is None else True,
@@ -227,8 +281,8 @@ def test_the_fig3a_table_of_hand_made_model_tests(tmp_path):
         if n == 3:  # recorded by model_test; older results are regenerated from the seed
             result["no_change_rollout"] = {"x": 100.0, "x_dot": 1.0, "y": 300.0, "y_dot": 1.0}
         sweeps.write_results(sweeps.results_folder(results, point), {
-            experiments.ModelErrorTask.FILE: json.dumps(result).encode()})
-    written = experiments.summarise(experiment, results)
+            ModelErrorTask.FILE: json.dumps(result).encode()})
+    written = experiment.kind.summarise(experiment, results)
     assert [p.name for p in written] == ["fig3a-point.csv", "fig3a-point.png"]
     with open(results / "fig3a-point.csv") as f:
         rows = {(r["model"], r["N"]): r for r in csv.DictReader(f)}
@@ -245,8 +299,7 @@ def test_the_fig3a_table_of_hand_made_model_tests(tmp_path):
     # its true start, x and y averaged; the same for every N and model
     stay = []
     for t in (0, 1):
-        log = experiments.random_policy_data(domains.get("point"), 1, seed=t, horizon=20,
-                                             stream=1)
+        log = random_policy_data(domains.get("point"), 1, seed=t, horizon=20, stream=1)
         stay.append(np.mean((log.true_next[:, [0, 2]] - log.true_states[0, [0, 2]]) ** 2))
     reference = (np.mean(stay), abs(stay[0] - stay[1]) / 2)  # SE of two values: |a - b| / 2
     het_1, het_3, gp_1 = rows[("het", "1")], rows[("het", "3")], rows[("gp", "1")]
@@ -260,7 +313,7 @@ def test_the_fig3a_table_of_hand_made_model_tests(tmp_path):
     # (het's EM 8 and 12: mean 10, max 12, 1 of 2 under 10; gp's errors twice het's, trial 0
     # only; no gp at N = 3), then each variable's rollout MSE (het N = 3: x (4 + 2t) / 3 ->
     # mean 5 / 3; gp N = 1: x 2 * 4)
-    text = experiments.markdown(experiment, results)
+    text = experiment.kind.markdown(experiment, results)
     assert f"| 1 | {ref} | 4 ± 1 | 4 | 6 | 6 | 10 (12) | 1 / 2 | 1.0 | 1.0 |" in text
     assert "| 3 | 200 ± 0 | 1.33 ± 0.333 | 1.33 | - | - | 10 (12) | 1 / 2 | 1.0 | - |" in text
     assert "| het | 3 | 2 | 1.7 | 0.17 | 1 | 0.083 |" in text
@@ -268,18 +321,18 @@ def test_the_fig3a_table_of_hand_made_model_tests(tmp_path):
 
 
 def test_fig4_draws_a_fig2_runs_policy_history(tmp_path):
-    (experiment,) = experiments.build("fig4", "usv", updates=U, trajectories=[5])
+    (experiment,) = registry.get("fig4").build("usv", updates=U, trajectories=[5])
     results = tmp_path / "results"
     (point,) = experiment.points
     make_run(sweeps.results_folder(results, point), "het", 0, [-900, -500, -300, -200, -100],
              [60, 40, 8, 9, 5], mse=1.0)
-    written = experiments.summarise(experiment, results)
+    written = experiment.kind.summarise(experiment, results)
     assert [p.name for p in written] == ["fig4-usv.csv", "fig4-usv.png"]
     with open(results / "fig4-usv.csv") as f:
         rows = list(csv.DictReader(f))
     assert [r["policy"] for r in rows][0] == "initial" and rows[-1]["update"] == str(U)
     assert [float(r["true_return"]) for r in rows][-1] == -100.0
-    text = experiments.markdown(experiment, results).splitlines()
+    text = experiment.kind.markdown(experiment, results).splitlines()
     assert text[2].startswith("| initial | 0 | -900 |") and f"| {U} | -100 |" in text[-1]
 
 
@@ -300,11 +353,11 @@ class ExactModel:
 
 def test_an_exact_model_rolls_out_the_true_trajectory():
     domain = domains.get("point")
-    log = experiments.random_policy_data(domain, 1, seed=3, horizon=20, stream=1)
+    log = random_policy_data(domain, 1, seed=3, horizon=20, stream=1)
     spec = domain.make_env().action_spec()
     assert log.actions.shape == (20, 2)
     assert np.all(log.actions >= spec.minimum) and np.all(log.actions <= spec.maximum)
-    errors = experiments.trajectory_errors(ExactModel(log), log)
+    errors = trajectory_errors(ExactModel(log), log)
     np.testing.assert_allclose(errors["rollout"], 0.0, atol=1e-20)
     np.testing.assert_allclose(errors["one_step"], 0.0, atol=1e-20)
     np.testing.assert_allclose(errors["rollout_observed"],
@@ -313,8 +366,8 @@ def test_an_exact_model_rolls_out_the_true_trajectory():
 
 
 def test_the_no_change_reference_stays_at_the_true_start():
-    log = experiments.random_policy_data(domains.get("auv"), 1, seed=2, horizon=20, stream=1)
-    errors = experiments.no_change_errors("auv", seed=2, horizon=20)
+    log = random_policy_data(domains.get("auv"), 1, seed=2, horizon=20, stream=1)
+    errors = no_change_errors("auv", seed=2, horizon=20)
     np.testing.assert_allclose(errors["rollout"],
                                np.mean((log.true_next - log.true_states[0]) ** 2, axis=0),
                                rtol=1e-12, atol=1e-300)
@@ -323,21 +376,20 @@ def test_the_no_change_reference_stays_at_the_true_start():
 
 def test_training_sets_grow_by_trajectories_and_the_test_trajectory_is_apart():
     domain = domains.get("usv")
-    two = experiments.random_policy_data(domain, 2, seed=5, horizon=20, stream=0)
-    three = experiments.random_policy_data(domain, 3, seed=5, horizon=20, stream=0)
-    test = experiments.random_policy_data(domain, 1, seed=5, horizon=20, stream=1)
+    two = random_policy_data(domain, 2, seed=5, horizon=20, stream=0)
+    three = random_policy_data(domain, 3, seed=5, horizon=20, stream=0)
+    test = random_policy_data(domain, 1, seed=5, horizon=20, stream=1)
     np.testing.assert_array_equal(three.states[:40], two.states)
     assert not np.allclose(test.states[0], three.states[[0, 20, 40]])
 
 
 def test_one_model_test_point_records_its_em_iterations(tmp_path):
-    result = experiments.model_test("point", "het", 2, seed=0, horizon=20, max_iter=3,
-                                    n_samples=10)
+    result = model_test("point", "het", 2, seed=0, horizon=20, max_iter=3, n_samples=10)
     assert 1 <= result["em_iterations"] <= 3 and result["n_train"] == 40
     assert set(result["rollout"]) == set(domains.get("point").state_names)
     assert all(v is None or v >= 0 for v in result["rollout"].values())
     # the no-change reference on the same test trajectory, recorded with the result
-    reference = experiments.no_change_errors("point", seed=0, horizon=20)["rollout"]
+    reference = no_change_errors("point", seed=0, horizon=20)["rollout"]
     assert list(result["no_change_rollout"].values()) == pytest.approx(reference.tolist())
 
 

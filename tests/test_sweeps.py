@@ -1,5 +1,6 @@
-"""Sweeps (hetpg.sweeps): the same numbers on every backend, resumption after a killed driver,
-results that come back from nodes sharing no filesystem, atomic results folders, commits."""
+"""The sweep engine (hetpg.sweeps): the same numbers on every backend, resumption after a killed
+driver, results that come back from nodes sharing no filesystem, atomic results folders, commits,
+and an engine that knows nothing of training."""
 
 import json
 import os
@@ -14,8 +15,11 @@ import time
 import numpy as np
 import pytest
 
-from hetpg import experiments, runs, sweeps
+from hetpg import runs, sweeps
 from hetpg.commands import reproduce
+from hetpg.experiments import registry
+from hetpg.experiments.base import grid
+from hetpg.experiments.tasks import TrainTask
 
 # Subprocesses and Ray run outside the checkout, so that they import the installed package
 # (with its built plugin library), not the source folders a cwd of the checkout puts first.
@@ -37,8 +41,24 @@ def reproduce_main(*args):
 
 
 def quick_points():
-    (experiment,) = experiments.build("fig2", "point", quick=True)
+    (experiment,) = registry.get("fig2").build("point", quick=True)
     return experiment.points
+
+
+class SleepTask:
+    """A task of no hetpg module (the engine's interface alone): sleeps `seconds`, sends back
+    `size` bytes, and is never finished."""
+
+    FILE = "sleep.bin"
+    check = staticmethod(lambda settings: None)
+    cost = staticmethod(lambda settings: settings["seconds"])
+    finished = staticmethod(lambda point, folder: False)
+    summary = staticmethod(lambda folder: "slept")
+
+    @classmethod
+    def run(cls, point, folder, on_update=None):
+        time.sleep(point.settings["seconds"])
+        return {cls.FILE: os.urandom(point.settings["size"])}
 
 
 def numbers(folder):
@@ -67,19 +87,21 @@ def reference(tmp_path_factory):
     return root / "results"
 
 
-def test_grid_names_runs_deterministically_and_trial_t_is_seed_t():
-    points = sweeps.grid("fig2-usv", ["usv"], ["het", "gp"], [5, 10], 3, updates=7)
-    assert len(points) == 12 and len({p.key for p in points}) == 12
-    point = next(p for p in points if p.name == "usv-gp-n10-t2")
-    assert point.settings == dict(domain="usv", model="gp", trajectories=10, seed=2, updates=7)
-    assert point.key == "fig2-usv/usv-gp-n10-t2"
+def test_the_engine_imports_nothing_of_training():
+    code = ("import sys, hetpg.sweeps\n"
+            "print(' '.join(m for m in sys.modules if m.startswith(('hetpg', 'numpy'))))")
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                            timeout=120, cwd=OUTSIDE, check=True)
+    loaded = set(result.stdout.split())
+    assert "hetpg.sweeps.driver" in loaded and "hetpg.sweeps.backends" in loaded
+    assert not loaded & {"hetpg.pg", "hetpg.runs", "hetpg.gp", "hetpg.experiments", "numpy"}
 
 
 def test_quick_grid_in_process_writes_every_runs_small_files(reference):
     for point in quick_points():
         folder = sweeps.results_folder(reference, point)
         assert sorted(p.name for p in folder.iterdir()) == sorted(
-            [*sweeps.TrainTask.FILES, sweeps.RUN_INFO])  # no checkpoint, transitions, lock
+            [*TrainTask.FILES, sweeps.RUN_INFO])  # no checkpoint, transitions, lock
         assert len(runs.read_metrics(folder)["update"]) == point.settings["updates"] + 1
     log = json.loads((reference / "fig2-point-quick" / sweeps.SWEEP_LOG).read_text())
     (session,) = log["sessions"]
@@ -227,7 +249,7 @@ def test_results_folders_are_replaced_whole_and_leftovers_removed(tmp_path):
     assert sorted(p.name for p in (tmp_path / "exp").iterdir()) == ["run"]
     leftover = tmp_path / "exp" / ".run.partial.abc123"  # a driver killed mid-copy
     leftover.mkdir()
-    sweeps._remove_partial(tmp_path, ["exp"])
+    sweeps.remove_partial(tmp_path, ["exp"])
     assert not leftover.exists()
 
 
@@ -258,8 +280,8 @@ def test_commit_makes_one_commit_per_finished_run(tmp_path, monkeypatch):
     for key, value in dict(GIT_AUTHOR_NAME="t", GIT_AUTHOR_EMAIL="t@example.com",
                            GIT_COMMITTER_NAME="t", GIT_COMMITTER_EMAIL="t@example.com").items():
         monkeypatch.setenv(key, value)
-    points = sweeps.grid("tiny", ["point"], ["het", "gp"], [2], 1, updates=1, n_samples=10,
-                         max_iter=2)
+    points = grid("tiny", TrainTask, ["point"], ["het", "gp"], [2], 1, updates=1, n_samples=10,
+                  max_iter=2)
     report = sweeps.run_sweep(points, repo / "results", repo / "runs", commit_runs=True,
                               progress=False)
     assert len(report.finished) == 2
@@ -271,7 +293,8 @@ def test_commit_makes_one_commit_per_finished_run(tmp_path, monkeypatch):
         assert message == f"results: {point.key}: final true return {final[-1]:.1f} after 1 updates"
         files = _git(repo, "show", "--name-only", "--format=", f"HEAD~{back}").split()
         assert sorted(files) == sorted(
-            [f"results/{point.key}/{name}" for name in (*sweeps.TrainTask.FILES, sweeps.RUN_INFO)]
+            [f"results/{point.key}/{name}"
+             for name in (*TrainTask.FILES, sweeps.RUN_INFO)]
             + [f"results/tiny/{sweeps.SWEEP_LOG}"])
     assert "unrelated.txt" in _git(repo, "diff", "--cached", "--name-only")  # still staged
     with pytest.raises(sweeps.SweepError, match="ignored by git"):
@@ -279,15 +302,25 @@ def test_commit_makes_one_commit_per_finished_run(tmp_path, monkeypatch):
                          progress=False)
 
 
-def test_the_overhead_probe_measures_submit_to_written_less_the_run(tmp_path):
-    points = [sweeps.Point("probe", f"p{i}", sweeps.ProbeTask, dict(seconds=0.05, size=1000))
+def test_the_overhead_is_submit_to_written_less_the_run(tmp_path):
+    points = [sweeps.Point("probe", f"p{i}", SleepTask, dict(seconds=0.05, size=1000))
               for i in range(3)]
     report = sweeps.run_sweep(points, tmp_path / "results", tmp_path / "runs", progress=False)
     assert len(report.finished) == 3 and all(s >= 0.05 for s in report.run_seconds)
     assert all(0 <= o < 0.5 for o in report.overhead_seconds)
-    assert (tmp_path / "results" / "probe" / "p0" / sweeps.ProbeTask.FILE).stat().st_size == 1000
+    assert (tmp_path / "results" / "probe" / "p0" / SleepTask.FILE).stat().st_size == 1000
     again = sweeps.run_sweep(points, tmp_path / "results", tmp_path / "runs", progress=False)
-    assert len(again.finished) == 3  # never finished: a probe always runs
+    assert len(again.finished) == 3  # never finished: it always runs
+
+
+def test_a_pool_runs_a_task_of_no_hetpg_module(tmp_path):
+    points = [sweeps.Point("sleep", f"s{i}", SleepTask, dict(seconds=0.01, size=10 + i))
+              for i in range(3)]
+    report = sweeps.run_sweep(points, tmp_path / "results", tmp_path / "runs",
+                              sweeps.ProcessPool(2), progress=False)
+    assert sorted(report.finished) == sorted(p.key for p in points) and not report.failed
+    for i in range(3):
+        assert (tmp_path / "results" / "sleep" / f"s{i}" / SleepTask.FILE).stat().st_size == 10 + i
 
 
 # -- Ray ------------------------------------------------------------------------------------------

@@ -1,10 +1,7 @@
 """Reproduces the paper's experiments (Sec. 3.2-3.6) as sweeps of independent runs.
 
-    hetpg-reproduce fig2  [--domain point|usv]       N = 5, 10, 20; het and gp; 10 trials; U = 200
-    hetpg-reproduce fig3a [--domain point|usv|auv]   model error vs N = 1..20 random trajectories
-    hetpg-reproduce fig3b                            auv, T = 100, N = 5, het and gp, 10 trials
-    hetpg-reproduce fig4  [--domain point|usv]       paths of a fig2 run's policies (het, N = 10)
-    hetpg-reproduce all --quick                      everything, small, in minutes
+    hetpg-reproduce all --quick      every experiment, small, in minutes
+    hetpg-reproduce FIGURE --help    a figure's grid, domains and options
 
 Runs go to <work>/<experiment>/<run>/ (checkpoints, transitions); each finished run's small
 files to <results>/<experiment>/<run>/, then <results>/<experiment>.csv and .png. The same
@@ -18,10 +15,13 @@ import argparse
 import pathlib
 import sys
 
-from hetpg import checks, cli, experiments, sweeps
+from hetpg import checks, cli, sweeps
+from hetpg.experiments import registry
+from hetpg.experiments.base import points_of
 from hetpg.pg import MODELS
 
 LOCAL = "local"  # --ray without an address
+ALL = "all"
 
 
 def ray_address(text):
@@ -37,6 +37,7 @@ def ray_address(text):
 
 
 def parser():
+    kinds = registry.KINDS
     p = argparse.ArgumentParser(prog="hetpg-reproduce", description=__doc__.splitlines()[0],
                                 epilog="\n".join(__doc__.splitlines()[1:]),
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -47,8 +48,9 @@ def parser():
                             "experiments named <experiment>-quick")
     scale.add_argument("--trials", type=cli.positive_int, default=None,
                        help="trials per (model, N); trial t has seed t")
+    training = ", ".join(kind.name for kind in kinds.values() if kind.trains)
     scale.add_argument("--updates", type=cli.positive_int, default=None,
-                       help="U of the training runs (fig2, fig3b, fig4)")
+                       help=f"U of the training runs ({training})")
     scale.add_argument("--trajectories", type=cli.positive_int, nargs="+", default=None,
                        metavar="N", help="the values of N")
     scale.add_argument("--models", nargs="+", choices=MODELS, default=None, metavar="MODEL",
@@ -73,45 +75,26 @@ def parser():
     where.add_argument("--markdown", action="store_true",
                        help="print each experiment's tables as Markdown (for docs/results.md), "
                             "from its CSVs")
-    sub = p.add_subparsers(dest="figure", required=True, metavar="{fig2,fig3a,fig3b,fig4,all}")
-    for figure, text in (("fig2", "learning curves of point and usv"),
-                         ("fig3a", "model error against N (Sec. 3.2)"),
-                         ("fig3b", "auv learning curves, T = 100"),
-                         ("fig4", "paths as the policy improves")):
-        s = sub.add_parser(figure, parents=[common], help=text,
-                           description=f"{text}. {_scale_text(figure)}")
-        domains = experiments.FIGURE_DOMAINS[figure]
-        if len(domains) > 1:
-            s.add_argument("--domain", choices=domains, default=None,
+    sub = p.add_subparsers(dest="figure", required=True,
+                           metavar="{" + ",".join([*kinds, ALL]) + "}")
+    for kind in kinds.values():
+        s = sub.add_parser(kind.name, parents=[common], help=kind.help,
+                           description=f"{kind.help}. {kind.scale_text()}")
+        if len(kind.domains) > 1:
+            s.add_argument("--domain", choices=kind.domains, default=None,
                            help="one domain (default: all of them)")
-    sub.add_parser("all", parents=[common], help="every experiment",
+    sub.add_parser(ALL, parents=[common], help="every experiment",
                    description="every experiment (with --quick: in minutes)")
     return p
 
 
-def _scale_text(figure):
-    """The grid sizes of `figure` in words, from hetpg.experiments (PAPER, QUICK)."""
-    if figure == "fig4":
-        n = experiments.FIG4_TRAJECTORIES
-        return (f"One het run of the fig2 grid (trial 0, N = {n}, or the grid's largest N "
-                "when it has none; --trajectories N picks it), run here when fig2 has not "
-                "run it.")
-    words = []
-    for scale in (experiments.PAPER[figure], experiments.QUICK[figure]):
-        ns = scale.trajectories
-        n = f"{ns[0]}..{ns[-1]}" if len(ns) > 3 else ", ".join(map(str, ns))
-        words.append(f"N = {n}; {scale.trials} trials"
-                     + (f"; U = {scale.updates}" if scale.updates else ""))
-    return f"The paper's grid: {words[0]} (--quick: {words[1]})."
-
-
 def build_experiments(args):
-    figures = experiments.FIGURES if args.figure == "all" else (args.figure,)
+    kinds = list(registry.KINDS.values()) if args.figure == ALL else [registry.get(args.figure)]
     built = []
-    for figure in figures:
-        built += experiments.build(figure, getattr(args, "domain", None), quick=args.quick,
-                                   trials=args.trials, updates=args.updates,
-                                   trajectories=args.trajectories, models=args.models)
+    for kind in kinds:
+        built += kind.build(getattr(args, "domain", None), quick=args.quick, trials=args.trials,
+                            updates=args.updates, trajectories=args.trajectories,
+                            models=args.models)
     return built
 
 
@@ -124,7 +107,7 @@ def main(argv=None):
         p.error(f"argument --{error.name}: expected {error.expected}, got {error.value!r}")
     failed = False
     if not args.aggregate_only:
-        points = experiments.points_of(built)
+        points = points_of(built)
         try:
             backend = sweeps.make_backend(args.workers, args.ray)
         except sweeps.SweepError as error:
@@ -144,11 +127,11 @@ def main(argv=None):
             print(line)
         failed = bool(report.failed)
     for experiment in built:
+        kind = experiment.kind
         try:
             # the tables cover the experiment's every finished run, not only this grid's part
-            written = experiments.summarise(experiments.covering(experiment, args.quick),
-                                            args.results)
-            tables = experiments.markdown(experiment, args.results) if args.markdown else ""
+            written = kind.summarise(kind.covering(experiment), args.results)
+            tables = kind.markdown(experiment, args.results) if args.markdown else ""
         except (sweeps.SweepError, ValueError, OSError) as error:
             p.exit(1, f"{p.prog}: error: {experiment.name}: {error}\n")
         if written:

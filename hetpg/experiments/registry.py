@@ -1,0 +1,33 @@
+"""The paper's experiment kinds, the one list hetpg-reproduce reads (subcommands, domains,
+help texts, the order of ``all``)."""
+
+from hetpg import checks
+from hetpg.experiments.base import Scale
+from hetpg.experiments.model_error import ModelErrorFigure
+from hetpg.experiments.paths import PathsFigure
+from hetpg.experiments.training import TrainingFigure
+
+FIG2 = TrainingFigure(
+    "fig2", ("point", "usv"), help="learning curves of point and usv",
+    paper=Scale((5, 10, 20), 10, 200), quick=Scale((2,), 2, 3, dict(n_samples=10, max_iter=2)))
+FIG3A = ModelErrorFigure(
+    "fig3a", ("point", "usv", "auv"), help="model error against N (Sec. 3.2)",
+    # Sec. 3.2: HeteroscedasticGP(tol=1e-4) with its default max_iter and M.
+    paper=Scale(tuple(range(1, 21)), 10, None,
+                dict(horizon=20, tol=1e-4, max_iter=1000, n_samples=100)),
+    quick=Scale((1, 2, 4), 2, None, dict(horizon=20, tol=1e-4, max_iter=3, n_samples=10)))
+FIG3B = TrainingFigure(
+    "fig3b", ("auv",), help="auv learning curves, T = 100",
+    # The paper does not state U for the AUV (Fig. 3b): 200 as for Fig. 2, an option.
+    paper=Scale((5,), 10, 200, dict(horizon=100)),
+    quick=Scale((1,), 2, 2, dict(horizon=100, n_samples=10, max_iter=2)), log_scale=True)
+FIG4 = PathsFigure(
+    "fig4", ("point", "usv"), help="paths as the policy improves", source=FIG2,
+    trajectories=10)  # N of the fig2 run whose policies Fig. 4 shows (the paper does not say)
+
+KINDS = {kind.name: kind for kind in (FIG2, FIG3A, FIG3B, FIG4)}
+
+
+def get(name):
+    """The kind called `name` (a key of ``KINDS``)."""
+    return KINDS[checks.choice("figure", name, KINDS)]

@@ -1,0 +1,201 @@
+"""The training experiments (Fig. 2, Fig. 3b): learning curves of het and gp runs, and their
+tables.
+
+Goal region (the tables' "reached" and "converged"): the evaluation episode's closest true
+approach to the goal is within ``GOAL_RADIUS`` = 10 m (``closest_distance`` in metrics.csv; the
+USV cannot stop, so the closest approach, not the final distance, is what all domains share).
+A trial *converges* when its policy is in the goal region at every one of the last
+max(1, ceil(U / 10)) updates.
+
+Table columns (one row per model and N, over the finished trials): ``initial_return`` and
+``final_return_mean`` / ``_se`` (true return after update 0 and U; SE is the standard deviation
+(ddof 1) over sqrt(trials), blank for one trial), ``final_closest_mean`` [m], ``reached_share``
+and ``updates_to_goal_mean`` / ``_se`` (over the trials that reached the region),
+``converged_share``, ``model_mse_mean`` and ``mse_<variable>`` (one-step MSE against the true
+next state, mean over updates and trials), ``em_iterations_mean``, ``run_seconds_mean``
+(collection, fit and gradient time of a run, from its metrics), ``sweep_wall_seconds`` (the wall
+time of the driver sessions that ran the experiment's runs: shared with the experiments run
+alongside) and ``machine`` (where the runs ran). The per-run table (<experiment>-trials.csv):
+``trials_table``.
+"""
+
+import math
+
+import numpy as np
+
+from hetpg import domains, plot, runs, sweeps
+from hetpg.experiments.base import GridKind
+from hetpg.experiments.tables import (count_of, finished, markdown_table, mean_and_se,
+                                      mean_se, number, provenance, read_table)
+from hetpg.experiments.tasks import TrainTask
+from hetpg.pg import MODELS
+
+GOAL_RADIUS = 10.0  # [m]
+
+
+class TrainingFigure(GridKind):
+    """A figure of learning curves: het and gp training runs over N x trial, to U updates.
+
+    log_scale: the curves' cost (-return) on a log scale (Fig. 3b's AUV).
+    """
+
+    task = TrainTask
+
+    def __init__(self, name, domains, help, paper, quick, log_scale=False):
+        super().__init__(name, domains, help, paper, quick)
+        self.log_scale = log_scale
+
+    def tables(self, experiment, results):
+        """{"": train_table, "-trials": trials_table} ({} when no run has finished)."""
+        table = train_table(experiment, results)
+        return {"": table, "-trials": trials_table(experiment, results)} if table else {}
+
+    def figure(self, experiment, results, tables):
+        panels = {}
+        for point in finished(experiment.points, results):
+            metrics = _metrics_to(results, point, experiment.updates)
+            key = (experiment.domain, point.settings["trajectories"])
+            panels.setdefault(key, {}).setdefault(point.settings["model"], []).append(
+                metrics["true_return"])
+        panels = {k: {m: np.stack(c) for m, c in v.items()} for k, v in panels.items()}
+        title = (f"{experiment.name}: true return, mean ± 1 s.d. over trials"
+                 + ("\n(log scale of the cost, −return)" if self.log_scale else ""))
+        return plot.learning_curves_from_arrays(panels, band="std", title=title,
+                                                yscale="log" if self.log_scale else "linear")
+
+    def markdown_rows(self, experiment, rows, results):
+        """The per-(model, N) table, then the per-run one when its CSV is there."""
+        trials = results / f"{experiment.name}-trials.csv"
+        return _train_markdown(rows) + (
+            "\n\n" + _trials_markdown(read_table(trials)) if trials.is_file() else "")
+
+
+def first_in_region(closest, radius=GOAL_RADIUS):
+    """The first update (0 = the initial policy) whose evaluation came within `radius` of the
+    goal, or None."""
+    hits = np.flatnonzero(np.asarray(closest) <= radius)
+    return int(hits[0]) if hits.size else None
+
+
+def converged(closest, updates, radius=GOAL_RADIUS):
+    """In the goal region at each of the last max(1, ceil(U / 10)) updates."""
+    last = max(1, math.ceil(updates / 10))
+    return bool(np.all(np.asarray(closest)[-last:] <= radius))
+
+
+def train_table(experiment, results):
+    """Rows per (model, N) of a training experiment's finished runs (at its U updates)."""
+    done = finished(experiment.points, results)
+    wall, machine = provenance(results, experiment.points)
+    names = domains.get(experiment.domain).state_names
+    groups = {}
+    for point in done:
+        key = (point.settings["model"], point.settings["trajectories"])
+        groups.setdefault(key, []).append(point)
+    rows = []
+    for (model, n), points in sorted(groups.items(), key=lambda item: (
+            MODELS.index(item[0][0]), item[0][1])):
+        u = experiment.updates
+        metrics = [_metrics_to(results, p, u) for p in points]
+        final = [m["true_return"][u] for m in metrics]
+        first = [first_in_region(m["closest_distance"]) for m in metrics]
+        reached = [f for f in first if f is not None]
+        final_mean, final_se = mean_and_se(final)
+        to_goal_mean, to_goal_se = mean_and_se(reached)
+        final_distance = np.array([m["final_distance"][u] for m in metrics])
+        row = dict(domain=experiment.domain, model=model, N=n, trials=len(points), updates=u,
+                   initial_return=mean_and_se([m["true_return"][0] for m in metrics])[0],
+                   final_return_mean=final_mean, final_return_se=final_se,
+                   final_return_median=float(np.median(final)),
+                   final_closest_mean=mean_and_se([m["closest_distance"][u]
+                                                   for m in metrics])[0],
+                   final_distance_median=float(np.median(final_distance)),
+                   goal_radius=GOAL_RADIUS,
+                   ends_in_region_share=float(np.mean(final_distance <= GOAL_RADIUS)),
+                   reached_share=len(reached) / len(points),
+                   updates_to_goal_mean=to_goal_mean, updates_to_goal_se=to_goal_se,
+                   converged_share=np.mean([converged(m["closest_distance"], u)
+                                            for m in metrics]),
+                   model_mse_mean=_mean_over_updates(metrics, "model_mse"))
+        row.update({f"mse_{v}": _mean_over_updates(metrics, f"mse_{v}") for v in names})
+        row.update(em_iterations_mean=_mean_over_updates(metrics, "em_iterations"),
+                   run_seconds_mean=mean_and_se([_run_seconds(m) for m in metrics])[0],
+                   sweep_wall_seconds=wall, machine=machine)
+        rows.append(row)
+    return rows
+
+
+def trial_checkpoints(updates):
+    """The updates a per-trial table shows: 0, U/8, U/4, U/2, 3U/4 and U (rounded, each once;
+    0, 25, 50, 100, 150, 200 for U = 200)."""
+    return sorted({round(updates * f) for f in (0, 0.125, 0.25, 0.5, 0.75, 1)})
+
+
+def trials_table(experiment, results):
+    """One row per finished run of a training experiment: its true return at
+    ``trial_checkpoints(U)``, its evaluation's final and closest distance to the goal at U, when
+    it first came within GOAL_RADIUS (closest approach), whether it converged, its seconds."""
+    u = experiment.updates
+    rows = []
+    done = sorted(finished(experiment.points, results), key=lambda p: (
+        MODELS.index(p.settings["model"]), p.settings["trajectories"], p.settings["seed"]))
+    for point in done:
+        m = _metrics_to(results, point, u)
+        row = dict(run=point.key, model=point.settings["model"],
+                   N=point.settings["trajectories"], trial=point.settings["seed"], updates=u)
+        row.update({f"return_at_{c}": float(m["true_return"][c]) for c in trial_checkpoints(u)})
+        first = first_in_region(m["closest_distance"])
+        row.update(final_distance=float(m["final_distance"][u]),
+                   closest_distance=float(m["closest_distance"][u]),
+                   first_in_region=math.nan if first is None else first,
+                   converged=int(converged(m["closest_distance"], u)),
+                   run_seconds=_run_seconds(m))
+        rows.append(row)
+    return rows
+
+
+def _metrics_to(results, point, updates):
+    """The metrics of finished run `point`, updates 0..`updates` (a run may have gone on)."""
+    metrics = runs.read_metrics(sweeps.results_folder(results, point))
+    return {k: v[:updates + 1] for k, v in metrics.items()}
+
+
+def _run_seconds(metrics):
+    """A run's collection, fit and gradient seconds, summed over its updates."""
+    return float(sum(np.nansum(metrics.get(c, [])) for c in
+                     ("collect_time", "fit_time", "gradient_time")))
+
+
+def _mean_over_updates(metrics, column):
+    """Mean over trials of each trial's mean over updates 1..U of `column` (NaN if absent)."""
+    per_trial = [np.nanmean(m[column][1:]) if column in m and np.any(np.isfinite(m[column][1:]))
+                 else math.nan for m in metrics]
+    return mean_and_se(per_trial)[0]
+
+
+def _train_markdown(rows):
+    radius = number(rows[0]["goal_radius"], "{:g}")
+    return markdown_table(
+        ["model", "N", "trials", "initial return", "final return, mean ± se", "median",
+         "final closest approach [m], mean", f"came within {radius} m",
+         "updates until then, mean ± se", "converged", "run s"],
+        [[r["model"], r["N"], r["trials"], number(r["initial_return"], "{:.0f}"),
+          mean_se(r["final_return_mean"], r["final_return_se"], "{:.0f}"),
+          number(r["final_return_median"], "{:.0f}"), number(r["final_closest_mean"], "{:.1f}"),
+          count_of(r["reached_share"], r["trials"]),
+          mean_se(r["updates_to_goal_mean"], r["updates_to_goal_se"], "{:.1f}"),
+          count_of(r["converged_share"], r["trials"]), number(r["run_seconds_mean"], "{:.0f}")]
+         for r in rows])
+
+
+def _trials_markdown(rows):
+    checkpoints = [c[len("return_at_"):] for c in rows[0] if c.startswith("return_at_")]
+    return markdown_table(
+        ["model", "N", "trial", "true return after " + " / ".join(checkpoints),
+         "closest approach at U [m]", "first in the goal region (update)", "converged",
+         "run s"],
+        [[r["model"], r["N"], r["trial"],
+          " / ".join(number(r[f"return_at_{c}"], "{:.0f}") for c in checkpoints),
+          number(r["closest_distance"], "{:.1f}"), number(r["first_in_region"], "{:.0f}"),
+          "yes" if r["converged"] == "1" else "no", number(r["run_seconds"], "{:.0f}")]
+         for r in rows])

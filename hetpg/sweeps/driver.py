@@ -1,0 +1,159 @@
+"""The driver: :func:`run_sweep` skips a sweep's finished points, runs the others (the longest
+first) on a backend, and writes (and commits) each one's results as it arrives; its
+:class:`Report`.
+
+A point is finished when its task says its results folder holds it; a restarted sweep skips
+those and the task resumes the others from their work directories.
+"""
+
+import dataclasses
+import datetime
+import os
+import pathlib
+import statistics
+import time
+
+from tqdm import tqdm
+
+from hetpg.sweeps.backends import InProcess
+from hetpg.sweeps.commits import check_committable, commit_point, uncommitted
+from hetpg.sweeps.points import SweepError
+from hetpg.sweeps.store import (RUN_INFO, SessionLog, remove_partial, results_folder, run_info,
+                                write_results)
+
+
+@dataclasses.dataclass
+class Report:
+    """What a sweep did in this session."""
+
+    total: int
+    skipped: int
+    finished: list  # keys
+    failed: dict  # key -> error message
+    wall_seconds: float
+    startup_seconds: float
+    run_seconds: list  # per finished point, where it ran
+    overhead_seconds: list  # per finished point: submit-to-written minus run time
+    backend: str
+
+    def lines(self):
+        """The sweep's summary for a terminal."""
+        text = [f"{len(self.finished)} of {self.total} runs finished in this session "
+                f"({self.skipped} were already finished, {len(self.failed)} failed) in "
+                f"{self.wall_seconds:.1f} s on {self.backend}"]
+        if self.finished:
+            run, over = sum(self.run_seconds), sum(self.overhead_seconds)
+            text.append(
+                f"per-run overhead (submitted to written, less the run): median "
+                f"{1000 * statistics.median(self.overhead_seconds):.0f} ms, mean "
+                f"{1000 * over / len(self.finished):.0f} ms (a worker's first run includes "
+                f"its start), {100 * over / max(run, 1e-9):.2f} % of the runs' {run:.1f} s; "
+                f"backend start-up {self.startup_seconds:.2f} s")
+        text += [f"FAILED {key}: {error}" for key, error in self.failed.items()]
+        return text
+
+
+def pending_points(points, results):
+    """(unfinished points, finished points), checking every finished one against its results."""
+    todo, done = [], []
+    for point in points:
+        (done if point.task.finished(point, results_folder(results, point)) else todo).append(
+            point)
+    return todo, done
+
+
+def run_sweep(points, results="results", work="runs", backend=None, commit_runs=False,
+              progress=True):
+    """Runs every unfinished point of `points`; a :class:`Report`.
+
+    results, work: the results and work roots (a `work` with ~ or $VARS is expanded where each
+    task runs; otherwise it is made absolute here). backend: :func:`make_backend`'s (default:
+    in-process). commit_runs: commit each finished results folder to git. A session with
+    nothing to run leaves sweep.json as it was.
+    """
+    keys = [p.key for p in points]
+    if len(set(keys)) != len(keys):
+        twice = sorted({k for k in keys if keys.count(k) > 1})
+        raise SweepError(f"points: duplicate names {twice}")
+    for point in points:
+        point.task.check(point.settings)
+    results = pathlib.Path(results)
+    work = str(work)
+    if not work.startswith("~") and "$" not in work:
+        work = os.path.abspath(work)
+    experiments = list(dict.fromkeys(p.experiment for p in points))
+    remove_partial(results, experiments)
+    todo, done = pending_points(points, results)
+    if commit_runs:
+        check_committable(results)
+        changed = uncommitted(results)
+        for point in done:  # finished in a session that did not commit them
+            folder = results_folder(results, point).resolve()
+            if any(path == folder or folder in path.parents for path in changed):
+                commit_point(results, point)
+    todo.sort(key=lambda p: -p.task.cost(p.settings))
+    backend = InProcess() if backend is None else backend
+    started = datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")
+    logs = {e: SessionLog(results, e, backend, started)  # the experiments with work to do
+            for e in dict.fromkeys(p.experiment for p in todo)}
+    for point in done:
+        if point.experiment in logs:
+            logs[point.experiment].record["skipped"] += 1
+    report = Report(len(points), len(done), [], {}, 0.0, backend.startup_seconds, [], [],
+                    backend.description)
+    t0 = time.perf_counter()
+    bar = tqdm(total=len(points), initial=len(done), unit="run", disable=not progress,
+               desc="sweep", dynamic_ncols=True)
+    running = {}  # handle -> (point, submitted at)
+    queue = list(todo)
+    try:
+        while queue or running:
+            while queue and len(running) < backend.capacity:
+                point = queue.pop(0)
+                submitted = time.perf_counter()
+                on_update = _bar_updater(bar, point, submitted) if progress else None
+                running[backend.submit(point, work, on_update)] = (point, submitted)
+            finished = backend.wait(list(running), timeout=1.0)
+            for handle in finished:
+                point, submitted = running.pop(handle)
+                try:
+                    outcome = backend.result(handle)
+                except Exception as error:  # a bad run must not stop the others
+                    report.failed[point.key] = f"{type(error).__name__}: {error}"
+                    logs[point.experiment].update(failed=1)
+                    bar.write(f"FAILED {point.key}: {type(error).__name__}: {error}")
+                    continue
+                folder = results_folder(results, point)
+                write_results(folder, {
+                    **outcome.files,
+                    RUN_INFO: run_info(outcome, backend)})
+                overhead = max(time.perf_counter() - submitted - outcome.seconds, 0.0)
+                report.finished.append(point.key)
+                report.run_seconds.append(outcome.seconds)
+                report.overhead_seconds.append(overhead)
+                logs[point.experiment].update(finished=1, run_seconds=outcome.seconds,
+                                              overhead_seconds=overhead)
+                if commit_runs:
+                    commit_point(results, point)
+                bar.update(1)
+            if running:  # the in-process backend's runs report through on_update instead
+                slowest, since = min(running.values(), key=lambda item: item[1])
+                bar.set_postfix_str(f"slowest {slowest.name} "
+                                    f"{time.perf_counter() - since:.0f}s", refresh=True)
+    except BaseException:
+        backend.close(cancel=True)
+        raise
+    finally:
+        bar.close()
+        report.wall_seconds = time.perf_counter() - t0
+        for log in logs.values():
+            log.update()
+    backend.close()
+    return report
+
+
+def _bar_updater(bar, point, submitted):
+    def on_update(done, total):
+        bar.set_postfix_str(f"slowest {point.name} {time.perf_counter() - submitted:.0f}s "
+                            f"(update {done}/{total})", refresh=True)
+    return on_update

@@ -1,0 +1,85 @@
+"""A sweep's job: :class:`Point`, its task's interface, and :func:`run_point`, which every
+backend calls wherever the point runs."""
+
+import contextlib
+import dataclasses
+import os
+import pathlib
+import platform
+import time
+
+
+class SweepError(ValueError):
+    """A sweep that cannot start or continue as asked; the message names the path or point."""
+
+
+class BackendError(SweepError):
+    """The backend itself failed mid-sweep (a pool whose worker died, a lost cluster)."""
+
+
+@dataclasses.dataclass
+class Point:
+    """One job of a sweep.
+
+    experiment: results/<experiment>/ and work/<experiment>/; name: the job's folder there;
+    task: the class that runs and judges it; settings: JSON values for the task.
+
+    A task is a class (importable, or picklable by value for Ray) with
+    ``check(settings)`` (raises ``hetpg.checks.SettingError`` naming a bad setting),
+    ``cost(settings)`` (relative run time: the longest run first),
+    ``run(point, work_folder, on_update) -> {file: bytes}`` (on_update(done, total), when
+    given, reports progress in the driver's process), ``finished(point, results_folder)``
+    (SweepError when the folder holds a job of other settings) and
+    ``summary(results_folder)`` (a commit message's line).
+    """
+
+    experiment: str
+    name: str
+    task: type
+    settings: dict
+
+    @property
+    def key(self):
+        return f"{self.experiment}/{self.name}"
+
+
+@dataclasses.dataclass
+class Outcome:
+    """What a finished point sends back: its small files, the seconds it took where it ran and
+    that machine."""
+
+    key: str
+    files: dict
+    seconds: float
+    machine: str
+
+
+def work_path(work):
+    """The work root as the machine running a task sees it (~ and $VARS expanded there)."""
+    return pathlib.Path(os.path.expandvars(os.path.expanduser(str(work))))
+
+
+def run_point(point, work, on_update=None):
+    """Runs `point` to completion under the work root `work`; its :class:`Outcome`."""
+    start = time.perf_counter()
+    folder = work_path(work) / point.experiment / point.name
+    files = point.task.run(point, folder, on_update)
+    return Outcome(point.key, files, time.perf_counter() - start, machine())
+
+
+def machine():
+    """The machine in one line: CPU model, usable cores, OS."""
+    model = platform.processor() or platform.machine()
+    with contextlib.suppress(OSError):
+        for line in pathlib.Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                model = line.split(":", 1)[1].strip()
+                break
+    return f"{model}, {default_workers()} cores, {platform.system()} {platform.machine()}"
+
+
+def default_workers():
+    """The cores this process may use."""
+    with contextlib.suppress(AttributeError):
+        return len(os.sched_getaffinity(0))
+    return os.cpu_count() or 1
