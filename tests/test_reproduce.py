@@ -99,6 +99,27 @@ def test_the_subcommands_come_from_the_registry(monkeypatch, capsys):
     assert "argument --domain: invalid choice: 'auv'" in capsys.readouterr().err
 
 
+def test_quick_results_go_under_runs_unless_results_says_otherwise(tmp_path, monkeypatch,
+                                                                    capsys):
+    monkeypatch.chdir(tmp_path)
+    one = ["fig3a", "--domain", "point", "--models", "gp", "--trajectories", "1", "--trials", "1",
+           "--workers", "1", "--no-progress", "--quick"]
+    assert reproduce.main(one) == 0
+    quick = pathlib.Path("runs", "results-quick")
+    assert (quick / "fig3a-point-quick" / "point-gp-n1-t0" / "model-error.json").is_file()
+    out = capsys.readouterr().out
+    assert f"fig3a-point-quick: wrote {quick / 'fig3a-point-quick.csv'}, " in out
+    assert not pathlib.Path("results").exists()
+    assert reproduce.main([*one, "--aggregate-only", "--results", "elsewhere"]) == 0
+    assert "fig3a-point-quick: no finished runs yet in elsewhere\n" in capsys.readouterr().out
+    assert reproduce.main(["fig4", "--domain", "usv", "--aggregate-only"]) == 0  # paper scale
+    assert "fig4-usv: no finished runs yet in results\n" in capsys.readouterr().out
+    if (ROOT / ".git").exists():  # and this checkout's git ignores the quick folder, not results/
+        ignored = [subprocess.run(["git", "-C", str(ROOT), "check-ignore", "-q", str(path)]
+                                  ).returncode for path in (quick / "a.csv", "results/a.csv")]
+        assert ignored == [0, 1]
+
+
 def test_the_tasks_import_without_the_figures():
     # A sweep's worker unpickles its task: it needs the training code, not matplotlib.
     code = "import sys, hetpg.experiments.tasks\nprint(' '.join(sys.modules))"

@@ -4,11 +4,12 @@
     hetpg-reproduce FIGURE --help    a figure's grid, domains and options
 
 Runs go to <work>/<experiment>/<run>/ (checkpoints, transitions); each finished run's small
-files to <results>/<experiment>/<run>/, then <results>/<experiment>.csv and .png. The same
-command again skips finished runs and resumes the others. --commit commits each finished run's
-results folder to git as it finishes. --ray runs on a local Ray instance, --ray ADDRESS on a
-cluster (~ and $VARS in --work expand on each node). Without a --domain, every domain of the
-figure.
+files to <results>/<experiment>/<run>/, then <results>/<experiment>.csv and .png. <results> is
+results/ at the paper's scale and runs/results-quick/ (git-ignored) with --quick, unless
+--results names another folder. The same command again skips finished runs and resumes the
+others. --commit commits each finished run's results folder to git as it finishes. --ray runs
+on a local Ray instance, --ray ADDRESS on a cluster (~ and $VARS in --work expand on each
+node). Without a --domain, every domain of the figure.
 """
 
 import argparse
@@ -22,6 +23,8 @@ from hetpg.pg import MODELS
 
 LOCAL = "local"  # --ray without an address
 ALL = "all"
+RESULTS = pathlib.Path("results")  # the paper-scale experiments' (committed)
+QUICK_RESULTS = pathlib.Path("runs", "results-quick")  # --quick's: beside the work, git-ignored
 
 
 def ray_address(text):
@@ -45,7 +48,8 @@ def parser():
     scale = common.add_argument_group("scale (default: the paper's; --quick: a small grid)")
     scale.add_argument("--quick", action="store_true",
                        help="a small grid of short runs with cheap model settings, in "
-                            "experiments named <experiment>-quick")
+                            f"experiments named <experiment>-quick, written to {QUICK_RESULTS}/ "
+                            "unless --results says otherwise")
     scale.add_argument("--trials", type=cli.positive_int, default=None,
                        help="trials per (model, N); trial t has seed t")
     training = ", ".join(kind.name for kind in kinds.values() if kind.trains)
@@ -63,8 +67,9 @@ def parser():
     where.add_argument("--ray", nargs="?", const=LOCAL, default=None, type=ray_address,
                        metavar="ADDRESS",
                        help="run on Ray: a new local instance, or the cluster at ADDRESS")
-    where.add_argument("--results", type=pathlib.Path, default=pathlib.Path("results"),
-                       help="finished runs' small files, tables and figures")
+    where.add_argument("--results", type=pathlib.Path, default=None,
+                       help=f"finished runs' small files, tables and figures (default: "
+                            f"{RESULTS}/; with --quick: {QUICK_RESULTS}/, which git ignores)")
     where.add_argument("--work", default="runs",
                        help="run directories (checkpoints, transitions; not for committing)")
     where.add_argument("--commit", action="store_true",
@@ -101,6 +106,8 @@ def build_experiments(args):
 def main(argv=None):
     p = parser()
     args = p.parse_args(argv)
+    if args.results is None:
+        args.results = QUICK_RESULTS if args.quick else RESULTS
     try:
         built = build_experiments(args)
     except checks.SettingError as error:
