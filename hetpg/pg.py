@@ -211,6 +211,10 @@ class Config:
                 raise checks.SettingError(field.name, "a value (resolve the config first)", None)
             field.metadata["check"](field.name, value)
         check_mode(self.rollout, self.particles, mode_name="rollout")
+        if self.model == "het" and self.search == "carried" and self.h_optimize != "first":
+            raise checks.SettingError(
+                "search", "'full' with h_optimize 'every' (a carried search needs h_optimize "
+                "'first')", self.search)
 
 
 _DOMAIN_SETTINGS = {f.name for f in dataclasses.fields(domains_lib.Defaults)} - {"sample_particles"}

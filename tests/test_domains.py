@@ -124,6 +124,7 @@ def test_help_shows_the_defaults_that_are_used():
     (dict(seed=-1), "seed"), (dict(seed=1.5), "seed"), (dict(beta="abc"), "beta"),
     (dict(accumulate="yes"), "accumulate"), (dict(gamma=1.5), "gamma"),
     (dict(explore=float("nan")), "explore"), (dict(line_search=True), "line_search"),
+    (dict(h_optimize="every"), "search"),  # a carried search needs h_optimize "first"
 ])
 def test_every_setting_is_checked_before_anything_is_written(tmp_path, settings, name):
     with pytest.raises(checks.SettingError, match=f"^{name}: expected") as error:
