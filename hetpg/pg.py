@@ -21,6 +21,7 @@ stream that runs across updates, so a run resumed from the checkpoint of update 
 exactly what the uninterrupted run did.
 """
 
+import collections
 import dataclasses
 import functools
 import time
@@ -242,9 +243,15 @@ def setting_default(name):
 _INITIAL_EVALUATION = 2**32 - 1  # the "update" index of the initial policy's evaluation seeds
 
 
-def _seeds(seed, update, count):
-    """`count` independent 32-bit seeds for update `update` of a run seeded `seed`."""
-    return [int(s) for s in np.random.SeedSequence([seed, update]).generate_state(count)]
+UpdateSeeds = collections.namedtuple("UpdateSeeds", "collect model rollout evaluation")
+
+
+def update_seeds(seed, update):
+    """The four independent 32-bit seeds of update `update` (0-based: the update that makes
+    policy update + 1) of a run seeded `seed`: data collection, model fit, rollout normals and
+    the true evaluation."""
+    return UpdateSeeds(*(int(s) for s in
+                         np.random.SeedSequence([seed, update]).generate_state(4)))
 
 
 class Trainer:
@@ -271,7 +278,7 @@ class Trainer:
     def update_transitions(self, update, params):
         """The transitions that update `update` (0-based) collected, its policy having had
         `params`: the same numbers ``step`` logged (its seeds depend on the update only)."""
-        collect_seed = _seeds(self.config.seed, update, 4)[0]
+        collect_seed = update_seeds(self.config.seed, update).collect
         return self.collect(collect_seed, self.policy.with_params(params))
 
     def evaluate(self, policy, seed, episodes=1):
@@ -324,7 +331,7 @@ class Trainer:
     def step(self):
         """One update of Alg. 2; returns (metrics row, this update's transitions)."""
         cfg, i = self.config, self.update
-        collect_seed, model_seed, rollout_seed, eval_seed = _seeds(cfg.seed, i, 4)
+        collect_seed, model_seed, rollout_seed, eval_seed = update_seeds(cfg.seed, i)
         t0 = time.perf_counter()
         new = self.collect(collect_seed)
         data = self.data.concatenate(new) if cfg.accumulate else new
@@ -375,7 +382,7 @@ class Trainer:
 
     def initial_row(self):
         """Row 0 of the learning curve: the initial policy's true return."""
-        _, _, _, eval_seed = _seeds(self.config.seed, _INITIAL_EVALUATION, 4)
+        eval_seed = update_seeds(self.config.seed, _INITIAL_EVALUATION).evaluation
         true_return, log = self.evaluate(self.policy, eval_seed, self.config.heldout_episodes)
         final_distance, closest_distance = self.goal_distances(log)
         return dict(update=0, true_return=true_return, final_distance=final_distance,

@@ -36,7 +36,7 @@ import time  # noqa: E402
 import numpy as np  # noqa: E402
 
 from hetpg import runs  # noqa: E402
-from hetpg.pg import Trainer  # noqa: E402
+from hetpg.pg import Trainer, update_seeds  # noqa: E402
 
 
 def parser():
@@ -73,10 +73,6 @@ def lapack_unit(n, repeats=9):
     return float(np.median(times))
 
 
-def model_seed(seed, update):
-    """The model seed of update `update` (0-based) of a run seeded `seed`: the second of the
-    four seeds hetpg.pg.Trainer.step draws; the "run" column checks it."""
-    return int(np.random.SeedSequence([seed, update]).generate_state(4)[1])
 
 
 def replay(run, search, max_iter, updates):
@@ -97,7 +93,7 @@ def replay(run, search, max_iter, updates):
         n = len(trainer.data)
         unit = lapack_unit(n)
         start = time.perf_counter()
-        model = trainer.fit(trainer.data, model_seed(trainer.config.seed, update))
+        model = trainer.fit(trainer.data, update_seeds(trainer.config.seed, update).model)
         seconds = time.perf_counter() - start
         warm = trainer.model is not None
         trainer.model = model
