@@ -15,14 +15,7 @@ Fig. 3a AUV bullets of docs/results.md (the four failing fits).
 A heteroscedastic fit at N = 20 takes minutes.
 """
 
-import os
-import sys
-
-try:
-    from hetpg import runtime
-except ImportError:  # running from a checkout without installing: put the repo root on the path
-    sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))))
-    from hetpg import runtime
+from hetpg import runtime
 
 runtime.configure()  # before numpy and mujoco are imported: one BLAS thread, EGL
 

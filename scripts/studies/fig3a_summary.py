@@ -14,14 +14,7 @@ the USBL noise there. It feeds the Fig. 3a section of docs/results.md ("Paired c
 The test trajectories are regenerated from their seeds (a few seconds of simulation).
 """
 
-import os
-import sys
-
-try:
-    from hetpg import runtime
-except ImportError:  # running from a checkout without installing: put the repo root on the path
-    sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))))
-    from hetpg import runtime
+from hetpg import runtime
 
 runtime.configure()  # before numpy and mujoco are imported: one BLAS thread, EGL
 

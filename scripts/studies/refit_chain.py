@@ -16,14 +16,7 @@ metrics.csv (the "run" column): the replay is then the learner's own chain. Eval
 per output are scripts/bench.py's (``--only update``).
 """
 
-import os
-import sys
-
-try:
-    from hetpg import runtime
-except ImportError:  # running from a checkout without installing: put the repo root on the path
-    sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))))
-    from hetpg import runtime
+from hetpg import runtime
 
 runtime.configure()  # before numpy and mujoco are imported: one BLAS thread, EGL
 
