@@ -1,8 +1,11 @@
-"""Files the learner writes: atomic replacement, JSON and CSV.
+"""Files the learner writes and reads: atomic replacement, JSON and CSV.
 
 Every file of a run directory or a results folder is written through ``write_atomic``: a
 temporary file beside the target, flushed and synced, then renamed over it, so a reader sees
-the old file or the new one, never a torn one.
+the old file or the new one, never a torn one. Every JSON file is read through ``read_json``
+(or ``parse_json`` for JSON stored inside another file), which turns anything that is not
+JSON (unreadable, not UTF-8, malformed, nested too deep, too large) into a
+``FileFormatError`` naming the file; the reader then checks the structure it expects.
 """
 
 import csv
@@ -12,7 +15,15 @@ import os
 import pathlib
 import tempfile
 
-__all__ = ["current_umask", "write_atomic", "write_csv", "write_json"]
+__all__ = ["FileFormatError", "MAX_JSON_BYTES", "current_umask", "parse_json", "read_json",
+           "write_atomic", "write_csv", "write_json"]
+
+MAX_JSON_BYTES = 64 * 2**20
+"""The largest JSON file read (a 200-update run's checkpoint metadata is about 100 kB)."""
+
+
+class FileFormatError(ValueError):
+    """A file that is not what its reader expects; the message names the file and why."""
 
 
 def current_umask():
@@ -64,3 +75,30 @@ def write_csv(path, rows, cell=None):
         writer.writerow(row if cell is None else {k: cell(v) for k, v in row.items()})
     write_atomic(path, lambda f: f.write(buffer.getvalue().encode()))
     return path
+
+
+def parse_json(text, source):
+    """The JSON value of `text`; FileFormatError naming `source` (a path or a description)
+    when it is not JSON (nesting deep enough to exhaust the parser's recursion included)."""
+    try:
+        return json.loads(text)
+    except (ValueError, RecursionError) as error:  # JSONDecodeError is a ValueError
+        reason = "nested too deep" if isinstance(error, RecursionError) else error
+        raise FileFormatError(f"{source}: not valid JSON ({reason})") from None
+
+
+def read_json(path, max_bytes=MAX_JSON_BYTES):
+    """The JSON value in file `path`; FileFormatError naming it when it cannot be read, is
+    larger than `max_bytes`, is not UTF-8 or is not JSON."""
+    path = pathlib.Path(path)
+    try:
+        size = path.stat().st_size
+        if size > max_bytes:
+            raise FileFormatError(f"{path}: {size} bytes, more than the {max_bytes} a JSON file "
+                                  "of hetpg may hold")
+        text = path.read_bytes().decode("utf-8")
+    except OSError as error:
+        raise FileFormatError(f"{path}: unreadable ({error.strerror or error})") from None
+    except UnicodeDecodeError as error:
+        raise FileFormatError(f"{path}: not UTF-8 text ({error.reason})") from None
+    return parse_json(text, path)
