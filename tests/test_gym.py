@@ -90,3 +90,46 @@ def test_task_kwargs_and_rendering_pass_through():
     frame = env.render()
     assert frame.shape == (48, 64, 3) and frame.dtype == np.uint8 and frame.std() > 5
     env.close()
+
+
+def test_an_unknown_render_mode_names_render_mode_and_the_modes():
+    with pytest.raises(ValueError, match=r"render_mode='bogus'.*'rgb_array'.*'depth_array'"):
+        gymnasium.make("hetpg/USV-Navigate-v0", render_mode="bogus")
+    with pytest.raises(ValueError, match=r"render_mode=3 "):
+        hetpg_gym.make("point", "navigate", render_mode=3)
+
+
+@pytest.mark.parametrize("unwrap", [False, True])
+def test_a_step_after_the_episode_ended_raises_until_reset(unwrap):
+    env = gymnasium.make("hetpg/Point-Navigate-v0")
+    env = env.unwrapped if unwrap else env
+    _, _, flags = _episode(env, seed=0)
+    assert flags[-1] == (False, True)
+    # Stepping on would silently start a new episode (dm_control resets on the step after the
+    # last); Gymnasium leaves that step undefined, so it is refused, as a step before reset is.
+    with pytest.raises(gymnasium.error.ResetNeeded, match=r"env\.step\(\).*truncated.*reset"):
+        env.step(env.action_space.sample())
+    with pytest.raises(gymnasium.error.ResetNeeded):
+        env.step(env.action_space.sample())
+    # reset() starts the next episode, the one the same seed starts on a fresh environment.
+    again = env.reset(seed=0)[0]
+    first = gymnasium.make("hetpg/Point-Navigate-v0").reset(seed=0)[0]
+    for name in first:
+        np.testing.assert_array_equal(again[name], first[name])
+    assert env.step(env.action_space.sample())[3] is False
+    env.close()
+
+
+def test_a_step_before_the_first_reset_raises_on_the_unwrapped_env_too():
+    env = gymnasium.make("hetpg/Point-Navigate-v0").unwrapped
+    with pytest.raises(gymnasium.error.ResetNeeded, match=r"before.*reset"):
+        env.step(env.action_space.sample())
+
+
+def test_autoreset_still_starts_the_next_episode():
+    env = gymnasium.wrappers.Autoreset(gymnasium.make("hetpg/Point-Navigate-v0"))
+    _episode(env, seed=0)
+    _, reward, terminated, truncated, _ = env.step(env.action_space.sample())
+    # Gymnasium's autoreset step: the first observation of the next episode, reward 0.
+    assert (reward, terminated, truncated) == (0.0, False, False)
+    env.close()
