@@ -22,11 +22,14 @@ import dataclasses
 import numpy as np
 
 from hetpg import checks
-from hetpg.files import write_atomic
+from hetpg.files import FileFormatError, NpzArchive, write_atomic
 
 TARGETS = ("delta", "absolute")
 # The arrays of a Transitions log, in the order of its fields (and of its .npz files).
 FIELDS = ("states", "actions", "next_states", "true_states", "true_next", "rewards", "episode")
+# The bounds of a log read without its run's config (5 arrays of 10^6 rows and 20 values: 0.8 GB)
+MAX_ROWS = 10**6
+MAX_WIDTH = 1000
 
 
 @dataclasses.dataclass
@@ -64,17 +67,31 @@ class Transitions:
         merged["episode"] = np.concatenate([self.episode, other.episode + offset])
         return Transitions(**merged)
 
-    def save(self, path):
-        """Writes the log to `path` (.npz) atomically."""
-        write_atomic(path, lambda f: np.savez(f, **{k: getattr(self, k) for k in FIELDS}))
+    def save(self, path, root=None):
+        """Writes the log to `path` (.npz) atomically (root: as for hetpg.files.write_atomic)."""
+        write_atomic(path, lambda f: np.savez(f, **{k: getattr(self, k) for k in FIELDS}),
+                     root=root)
 
     @classmethod
-    def load(cls, path):
-        with np.load(path) as data:
-            missing = [f for f in FIELDS if f not in data]
-            if missing:
-                raise ValueError(f"{path}: not a transition log (missing {missing})")
-            return cls(**{f: data[f] for f in FIELDS})
+    def load(cls, path, n_state=None, n_action=None, max_rows=MAX_ROWS):
+        """The log in `path` (.npz): exactly the FIELDS, float64 (rows, n_state), (rows,
+        n_action), (rows,) and int64 ``episode`` (rows,), rows <= `max_rows`; n_state,
+        n_action None: any width. Every member's dtype and shape are checked from its header
+        before any data is read; hetpg.files.FileFormatError naming the file otherwise."""
+        rows = range(0, max_rows + 1)
+        state = range(1, MAX_WIDTH + 1) if n_state is None else n_state
+        action = range(1, MAX_WIDTH + 1) if n_action is None else n_action
+        with NpzArchive(path) as archive:
+            if set(archive.headers) != set(FIELDS):
+                raise FileFormatError(f"{path}: members {sorted(archive.headers)}, expected "
+                                      f"{sorted(FIELDS)}")
+            n, state = archive.check("states", "f", (rows, state))
+            action = archive.check("actions", "f", (n, action))[1]
+            for field in ("next_states", "true_states", "true_next"):
+                archive.check(field, "f", (n, state))
+            archive.check("rewards", "f", (n,))
+            archive.check("episode", "i", (n,))
+            return cls(**{f: archive.read(f) for f in FIELDS})
 
     @classmethod
     def empty(cls, n_state, n_action):

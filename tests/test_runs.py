@@ -5,6 +5,7 @@ import json
 import os
 import pathlib
 import pickle
+import shutil
 import signal
 import subprocess
 import sys
@@ -170,7 +171,7 @@ def test_killed_extension_resumes(tmp_path, reference):
     assert train("--out", out, *ARGS[:-6], "--updates", "1", "--seed", "3", "--n-samples", "10",
                  "--max-iter", "2").returncode == 0
     # killed after config.json says 2 updates, before the first checkpoint of the extension
-    killed = train("--out", out, "--resume", "--updates", "2", kill=("_write_checkpoint", 1))
+    killed = train("--out", out, "--resume", "--updates", "2", kill=("write_checkpoint", 1))
     assert killed.returncode == -signal.SIGKILL
     assert json.loads((out / runs.CONFIG).read_text())["updates"] == 2
     result = train("--out", out, "--resume")
@@ -187,7 +188,7 @@ def test_shrinking_is_refused(reference):
 # 4. Creation ----------------------------------------------------------------------------------
 
 @pytest.mark.parametrize("moment", [("write_config", 1), ("Run._save", 1),
-                                    ("_write_checkpoint", 1)])
+                                    ("write_checkpoint", 1)])
 def test_killed_creation_leaves_no_dead_end(tmp_path, reference, moment):
     out = tmp_path / "run"
     killed = train("--out", out, *ARGS, kill=moment)
@@ -209,7 +210,7 @@ def test_a_bad_setting_writes_nothing(tmp_path):
 
 def test_killed_before_the_last_checkpoint_resumes_to_the_same_numbers(tmp_path, reference):
     out = tmp_path / "run"
-    killed = train("--out", out, *ARGS, kill=("_write_checkpoint", 3))  # initial, 1, [2]
+    killed = train("--out", out, *ARGS, kill=("write_checkpoint", 3))  # initial, 1, [2]
     assert killed.returncode == -signal.SIGKILL
     assert train("--out", out, "--resume").returncode == 0
     assert_same(out, reference)
@@ -265,7 +266,6 @@ def test_truncated_metrics_are_named_not_plotted(tmp_path, reference):
 # 7. One line naming the file, never a traceback ----------------------------------------------
 
 def _copy_run(source, target):
-    import shutil
     shutil.copytree(source, target)
     (target / runs.LOCK).unlink(missing_ok=True)
     return target
@@ -306,3 +306,132 @@ def test_bad_out_paths_give_one_line(tmp_path):
     assert result.returncode == 1 and result.stderr.startswith("hetpg-train: error: --out")
     assert str(file) in result.stderr and len(result.stderr.strip().splitlines()) == 1
     assert "Traceback" not in result.stderr
+
+
+# 8. Nothing written, renamed or deleted through a link ----------------------------------------
+
+def _files(folder):
+    """{relative path: bytes} of every file under `folder`, links not followed."""
+    return {str(p.relative_to(folder)): p.read_bytes() for p in sorted(folder.rglob("*"))
+            if p.is_file()}
+
+
+def _train_here(capsys, *args):
+    """hetpg-train in this process: (exit code, stderr)."""
+    from hetpg.commands.train import main
+    try:
+        code = main([str(a) for a in args])
+    except SystemExit as exit:
+        code = exit.code
+    return code, capsys.readouterr().err
+
+
+def _one_line_naming(stderr, link):
+    lines = stderr.strip().splitlines()
+    assert "Traceback" not in stderr and lines[-1].startswith("hetpg-train: error: "), stderr
+    assert f"{link} is a link inside" in lines[-1], stderr
+
+
+@pytest.fixture
+def victim(tmp_path):
+    """A folder outside the run whose files must survive: a thesis and a folder of logs with a
+    temporary file of the kind resume deletes in a run."""
+    folder = tmp_path / "victim"
+    (folder / "logs").mkdir(parents=True)
+    (folder / "thesis.txt").write_text("four years of work\n")
+    (folder / "logs" / ".notes.txt.abcd1234.tmp").write_text("not a hetpg temporary\n")
+    return folder
+
+
+RUN_ENTRIES = [runs.CONFIG, runs.METRICS, runs.POLICY, runs.POLICIES, runs.CHECKPOINT,
+               f"{runs.TRANSITIONS}/update-0001.npz", runs.LOCK, runs.TRANSITIONS]
+
+
+@pytest.mark.parametrize("entry", RUN_ENTRIES)
+def test_resume_refuses_a_linked_file_or_folder_of_the_run(tmp_path, reference, victim,
+                                                           capsys, entry):
+    run = _copy_run(reference, tmp_path / "run")
+    link = run / entry
+    if entry == runs.LOCK:
+        target = victim / "thesis.txt"
+        link.unlink(missing_ok=True)
+    elif entry == runs.TRANSITIONS:
+        target = victim / "logs"  # a folder a followed link would work in: the run's logs
+        for log in link.iterdir():
+            shutil.move(log, target / log.name)
+        link.rmdir()
+    else:
+        target = victim / "logs" / link.name  # a file a followed link would read
+        shutil.move(link, target)
+    link.symlink_to(target)
+    before = _files(victim)
+    code, stderr = _train_here(capsys, "--out", run, "--resume", "--updates", "3")
+    assert _files(victim) == before  # nothing written into, or deleted from, the victim
+    assert code == 2, stderr
+    _one_line_naming(stderr, run / entry)
+
+
+def test_resume_refuses_a_lock_hard_linked_to_another_file(tmp_path, reference, victim,
+                                                           capsys):
+    run = _copy_run(reference, tmp_path / "run")
+    os.link(victim / "thesis.txt", run / runs.LOCK)  # written in place, it would change both
+    code, stderr = _train_here(capsys, "--out", run, "--resume")
+    assert (victim / "thesis.txt").read_text() == "four years of work\n"
+    assert code == 2
+    _one_line_naming(stderr, run / runs.LOCK)
+
+
+def test_a_linked_temporary_is_removed_not_followed(tmp_path, reference, victim, capsys):
+    run = _copy_run(reference, tmp_path / "run")
+    (run / ".checkpoint.npz.abcd1234.tmp").symlink_to(victim / "thesis.txt")
+    (run / runs.TRANSITIONS / ".update-0001.npz.abcd1234.tmp").symlink_to(victim / "logs")
+    before = _files(victim)
+    code, stderr = _train_here(capsys, "--out", run, "--resume")
+    assert code == 0, stderr
+    assert _files(victim) == before
+    assert not list(run.glob(".*.tmp")) and not list((run / runs.TRANSITIONS).glob(".*.tmp"))
+
+
+def test_create_refuses_a_linked_creation_lock(tmp_path, victim, capsys):
+    parent = tmp_path / "runs"
+    parent.mkdir()
+    (parent / ".run.lock").symlink_to(victim / "thesis.txt")
+    code, stderr = _train_here(capsys, "--out", parent / "run", *ARGS)
+    assert (victim / "thesis.txt").read_text() == "four years of work\n"
+    assert code == 2
+    _one_line_naming(stderr, parent / ".run.lock")
+    assert not (parent / "run").exists()
+
+
+def test_create_leaves_a_linked_creation_folder_and_its_target_alone(tmp_path, victim,
+                                                                      capsys):
+    parent = tmp_path / "runs"
+    parent.mkdir()
+    (parent / ".run.abcd1234.creating").symlink_to(victim / "logs")  # looks like a killed one
+    before = _files(victim)
+    code, stderr = _train_here(capsys, "--out", parent / "run", *ARGS)
+    assert code == 0, stderr
+    assert _files(victim) == before
+
+
+def test_a_run_directory_given_as_a_link_is_the_users_choice(tmp_path, reference, capsys):
+    run = _copy_run(reference, tmp_path / "real")
+    (tmp_path / "alias").symlink_to(run)
+    code, stderr = _train_here(capsys, "--out", tmp_path / "alias", "--resume", "--updates", "3")
+    assert code == 0, stderr
+    assert len(runs.read_metrics(run)["update"]) == 4
+
+
+def test_writes_never_follow_a_linked_folder_even_after_the_check(tmp_path, reference, victim):
+    """The writers themselves walk to their file without following a link (a folder swapped
+    for a link after resume's check is refused, not followed)."""
+    run = runs.Run.resume(_copy_run(reference, tmp_path / "run"), {"updates": 3})
+    try:
+        shutil.rmtree(run.path / runs.TRANSITIONS)
+        (run.path / runs.TRANSITIONS).symlink_to(victim / "logs")
+        before = _files(victim)
+        with pytest.raises(ValueError, match="transitions is a link inside"):
+            run.step()
+        assert _files(victim) == before
+    finally:
+        run.close()

@@ -16,6 +16,7 @@ import sys
 from tqdm import tqdm
 
 from hetpg import checks, cli
+from hetpg.files import LinkError
 from hetpg.pg import Config, setting_default
 from hetpg.runs import Run, RunDirectoryError
 
@@ -70,6 +71,8 @@ def main(argv=None):
         except OSError as error:  # a full disk, a directory made read-only mid-run
             p.exit(1, f"{p.prog}: error: {error.filename or run.path}: {error.strerror or error}; "
                       "every completed update is kept: fix the cause and pass --resume\n")
+        except LinkError as error:  # a folder of the run replaced by a link mid-run
+            p.exit(1, f"{p.prog}: error: {error}; every completed update is kept\n")
 
 
 def _train(run):
