@@ -389,10 +389,7 @@ def run_policies(path, snapshots=4):
     final = read_policy(path)
     file = path / POLICIES
     if file.is_file():
-        params = read_policy_history(path)
-        if params.ndim != 2 or params.shape[1] != final.n_params:
-            raise RunDirectoryError(
-                f"{file}: params: expected shape (U + 1, {final.n_params}), got {params.shape}")
+        params = read_policy_history(path)  # (U + 1, d), as many rows as metrics.csv: checked
         rows = np.unique(np.linspace(0, len(params) - 1, snapshots + 2).round().astype(int))
         return {("initial" if i == 0 else f"update {i}"): final.with_params(params[i])
                 for i in rows}
