@@ -33,6 +33,7 @@ import io
 import json
 import math
 import pathlib
+import warnings
 
 import numpy as np
 
@@ -79,13 +80,14 @@ def is_run(path):
 @dataclasses.dataclass(frozen=True)
 class LogShape:
     """What a run's config allows its files to hold: n_state, n_actions, n_params (d), the
-    rows of one update's transition log at most (``rows``) and the updates."""
+    rows of one update's transition log at most (``rows``), the updates and trajectories."""
 
     n_state: int
     n_actions: int
     n_params: int
     rows: int
     updates: int
+    trajectories: int
 
     @classmethod
     def of(cls, config):
@@ -93,7 +95,8 @@ class LogShape:
         domain = domains.get(config.domain)
         policy = domain.make_policy()
         return cls(domain.n_state, policy.n_actions, policy.n_params,
-                   config.trajectories * (config.horizon + 1), config.updates)
+                   config.trajectories * (config.horizon + 1), config.updates,
+                   config.trajectories)
 
 
 def _refused(error, file, what):
@@ -312,9 +315,16 @@ def read_transitions(path, update, shape=None):
         raise RunDirectoryError(f"{path} has no {file.relative_to(path)}")
     shape = _shape_of(path) if shape is None else shape
     try:
-        return Transitions.load(file, shape.n_state, shape.n_actions, shape.rows)
+        log = Transitions.load(file, shape.n_state, shape.n_actions, shape.rows)
     except FileFormatError as error:
         raise _refused(error, file, "a transition log") from None
+    if not all(np.all(np.isfinite(getattr(log, f))) for f in TRANSITION_FIELDS):
+        raise RunDirectoryError(f"{file}: not a transition log (NaN or inf)")
+    if len(log) and not (0 <= log.episode.min() and log.episode.max() < shape.trajectories
+                         and np.all(np.diff(log.episode) >= 0)):
+        raise RunDirectoryError(f"{file}: not a transition log (episode indices not in order "
+                                f"in [0, {shape.trajectories}))")
+    return log
 
 
 def write_transitions(path, update, log):
@@ -423,6 +433,21 @@ def _model_arrays(archive, config, shape, update, data_rows):
     return arrays
 
 
+def _restore_model(state, file):
+    """gp.from_state(state), or RunDirectoryError unless the model predicts finite means and
+    variances at (the first of) its own training inputs: a state every check passes can still
+    be absurd (its overflow warnings are this error, not output)."""
+    inputs = state["X"][:8] * state["x_std"] + state["x_mean"]
+    with np.errstate(all="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        model = gp.from_state(state)
+        mean, var = model.predict(inputs)
+    if not (np.all(np.isfinite(mean)) and np.all(np.isfinite(var)) and np.all(var >= 0)):
+        raise RunDirectoryError(f"{file}: the model state does not predict (non-finite or "
+                                "negative values at its own training inputs)")
+    return model
+
+
 def read_checkpoint(path):
     """The checkpoint of run `path` as a dict: config (resolved Config), update, rows, params,
     history (list), data (Transitions), model (fitted GP or None). Every member is checked
@@ -451,11 +476,13 @@ def read_checkpoint(path):
             archive.check("data:episode", "i", (rows,))
             params, history = archive.read("params"), archive.read("history")
             data = Transitions(**{f: archive.read("data:" + f) for f in TRANSITION_FIELDS})
+            if not all(np.all(np.isfinite(getattr(data, f))) for f in TRANSITION_FIELDS):
+                raise RunDirectoryError(f"{file}: the kept data hold NaN or inf")
             model = None
             if update > 0:
                 state = dict(meta["model"])
                 state.update(_model_arrays(archive, config, shape, update, rows))
-                model = gp.from_state(state)
+                model = _restore_model(state, file)
             elif any(k.startswith("model:") for k in archive.headers):
                 raise RunDirectoryError(f"{file}: model arrays at update 0 (no model yet)")
         except FileFormatError as error:

@@ -290,3 +290,25 @@ def test_a_damaged_config_is_one_line_in_resume_and_render(tmp_path, reference, 
     assert_one_line(stderr, "config.json")
     with pytest.raises(runs.RunDirectoryError, match="config.json"):
         runs.read_policy(run)  # render's reader
+
+
+def test_a_model_state_inside_every_bound_that_cannot_predict_is_refused(tmp_path, reference,
+                                                                          capsys):
+    """z_mean 1e300 (finite, no box bounds it) overflows the predicted noise: one line at
+    resume, not a traceback from the update's rollouts."""
+    run = copy_run(reference, tmp_path / "run")
+    rewrite(run / runs.CHECKPOINT, **{"model:z_mean": np.full(4, 1e300)})
+    before = snapshot(run)
+    code, stderr = resume_cli(run, capsys, "--updates", "3")
+    assert code == 2, stderr
+    assert_one_line(stderr, "checkpoint.npz", "does not predict")
+    assert snapshot(run) == before
+
+
+@pytest.mark.parametrize("member, value", [
+    ("episode", np.full(40, 7, dtype=np.int64)), ("rewards", np.full(40, np.nan))])
+def test_a_transition_log_with_impossible_values_is_refused(tmp_path, reference, member, value):
+    run = copy_run(reference, tmp_path / "run")
+    rewrite(runs.transition_file(run, 1), **{member: value})
+    with pytest.raises(runs.RunDirectoryError, match="update-0001.npz: not a transition log"):
+        runs.read_transitions(run, 1)
