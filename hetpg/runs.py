@@ -151,21 +151,24 @@ class Run:
         evaluation, first checkpoint) and renamed to `path` when complete; while it is built,
         ``.NAME.lock`` beside it keeps a second writer of the same `path` out.
         """
-        path = pathlib.Path(path)
+        given = pathlib.Path(path)
         trainer = Trainer(config)  # checks every setting before anything is written
-        if path.exists() and not path.is_dir():
-            raise RunDirectoryError(f"{path} exists and is not a directory")
+        if given.exists() and not given.is_dir():
+            raise RunDirectoryError(f"{given} exists and is not a directory")
+        # `path` a link to an (empty) directory: the user's choice; the run is made there
+        path = given.resolve() if given.is_symlink() else given
         path.parent.mkdir(parents=True, exist_ok=True)
-        creating = _Lock(path.parent, f".{path.name}{LOCK}", shown=path)
+        creating = _Lock(path.parent, f".{path.name}{LOCK}", shown=given)
         try:
             if is_run(path):
                 _Lock(path).close()  # refuses, naming the pid, while another process writes it
                 raise RunDirectoryError(
-                    f"{path} already holds a run; pass --resume to continue it")
+                    f"{given} already holds a run; pass --resume to continue it")
             if path.is_dir() and any(path.iterdir()):
-                raise RunDirectoryError(f"{path} exists and is not empty; choose a new directory")
+                raise RunDirectoryError(f"{given} exists and is not empty; choose a new directory")
             for stale in path.parent.glob(f".{path.name}.{'?' * 8}.creating"):
-                shutil.rmtree(stale, ignore_errors=True)  # a killed creation's (we hold its lock)
+                # a killed creation's (we hold its lock); rmtree refuses a link, never follows it
+                shutil.rmtree(stale, ignore_errors=True)
             building = pathlib.Path(tempfile.mkdtemp(dir=path.parent, prefix=f".{path.name}.",
                                                      suffix=".creating"))
             lock = None
@@ -186,7 +189,7 @@ class Run:
             with contextlib.suppress(OSError):
                 os.unlink(path.parent / f".{path.name}{LOCK}")
             creating.close()
-        run.path = path
+        run.path = given
         return run
 
     @classmethod

@@ -435,3 +435,12 @@ def test_writes_never_follow_a_linked_folder_even_after_the_check(tmp_path, refe
         assert _files(victim) == before
     finally:
         run.close()
+
+
+def test_a_new_run_given_as_a_link_to_an_empty_directory_is_made_there(tmp_path, capsys):
+    (tmp_path / "empty").mkdir()
+    (tmp_path / "alias").symlink_to(tmp_path / "empty")
+    code, stderr = _train_here(capsys, "--out", tmp_path / "alias", *ARGS)
+    assert code == 0, stderr
+    assert (tmp_path / "alias").is_symlink() and runs.is_run(tmp_path / "empty")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["alias", "empty"]
