@@ -122,10 +122,17 @@ def write_atomic(path, write, root=None):
     root = path.parent if root is None else root
     pathlib.Path(root).mkdir(parents=True, exist_ok=True)
     parts = _relative_parts(root, path)
-    folder = _open_folder(root, parts[:-1], create=True)
+    try:
+        _write_in(_open_folder(root, parts[:-1], create=True), path.name, write)
+    except OSError as error:  # name the file, not the folder descriptor's relative name
+        raise type(error)(error.errno, error.strerror, str(path)) from None
+
+
+def _write_in(folder, name, write):
+    """write_atomic's temporary file and rename inside the open folder `folder` (closed)."""
     try:
         while True:
-            tmp = f".{path.name}.{secrets.token_hex(4)}.tmp"
+            tmp = f".{name}.{secrets.token_hex(4)}.tmp"
             try:
                 # O_EXCL never follows a link; the mode is 0o666 less the umask, as for open()
                 fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW, 0o666,
@@ -138,7 +145,7 @@ def write_atomic(path, write, root=None):
                 write(f)
                 f.flush()
                 os.fsync(f.fileno())
-            os.replace(tmp, path.name, src_dir_fd=folder, dst_dir_fd=folder)
+            os.replace(tmp, name, src_dir_fd=folder, dst_dir_fd=folder)
         except BaseException:
             try:
                 os.unlink(tmp, dir_fd=folder)

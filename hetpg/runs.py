@@ -112,7 +112,8 @@ def wait_for_writer(path, timeout=30.0):
 
 def refuse_links_in(path):
     """RunDirectoryError naming the first file or folder of run `path` that is a link (or
-    lies in a linked folder): nothing is written through one."""
+    lies in a linked folder), or a folder where a file belongs (or the reverse): nothing is
+    written through a link, nothing half-written beside a folder in a file's place."""
     names = list(ENTRIES)
     if (path / TRANSITIONS).is_dir() and not (path / TRANSITIONS).is_symlink():
         names += [f"{TRANSITIONS}/{entry.name}" for entry in (path / TRANSITIONS).iterdir()
@@ -121,6 +122,11 @@ def refuse_links_in(path):
         refuse_links(path, names)
     except LinkError as error:
         raise RunDirectoryError(str(error)) from None
+    for name in names:
+        entry = path / name
+        if entry.exists() and entry.is_dir() != (name == TRANSITIONS):
+            found, kept = ("folder", "file") if entry.is_dir() else ("file", "folder")
+            raise RunDirectoryError(f"{entry}: a {found} where the run keeps a {kept}")
 
 
 def _remove_stale_temporaries(path):

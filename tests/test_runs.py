@@ -444,3 +444,20 @@ def test_a_new_run_given_as_a_link_to_an_empty_directory_is_made_there(tmp_path,
     assert code == 0, stderr
     assert (tmp_path / "alias").is_symlink() and runs.is_run(tmp_path / "empty")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["alias", "empty"]
+
+
+@pytest.mark.parametrize("entry", [runs.METRICS, runs.CHECKPOINT, runs.LOCK, runs.TRANSITIONS,
+                                   f"{runs.TRANSITIONS}/update-0002.npz"])
+def test_resume_refuses_a_folder_in_a_files_place_before_writing(tmp_path, reference, capsys,
+                                                                entry):
+    run = _copy_run(reference, tmp_path / "run")
+    if entry == runs.TRANSITIONS:
+        shutil.rmtree(run / entry)
+        (run / entry).write_text("a file")
+    else:
+        (run / entry).unlink(missing_ok=True)
+        (run / entry).mkdir()
+    before = _files(run)
+    code, stderr = _train_here(capsys, "--out", run, "--resume", "--updates", "3")
+    assert code == 2 and f"{run / entry}: a " in stderr.strip().splitlines()[-1], stderr
+    assert _files(run) == before
