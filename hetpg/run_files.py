@@ -43,7 +43,7 @@ from hetpg.data import Transitions
 from hetpg.files import (FileFormatError, NpzArchive, parse_json, read_json, write_atomic,
                          write_csv, write_json)
 from hetpg.gp import box
-from hetpg.gp.state import LAYOUTS
+from hetpg.gp.state import _DATA_ARRAYS, LAYOUTS  # the keys and axes of every model state
 from hetpg.pg import Config
 from hetpg.policy import policy_from_dict
 
@@ -398,12 +398,11 @@ def _check_meta(meta, file):
     return config
 
 
-def _model_arrays(archive, config, shape, update, data_rows):
+def _model_arrays(archive, config, shape, data_rows):
     """The model arrays of the checkpoint checked against the model's layout: {key: array}."""
     name = "HeteroscedasticGP" if config.model == "het" else "GP"
     layout = LAYOUTS[name]
-    keys = [("X", ("n", "d")), ("Y", ("n", "m")), ("x_mean", ("d",)), ("x_std", ("d",)),
-            ("y_mean", ("m",)), ("y_std", ("m",))] + [(k, s) for k, s, _ in layout.arrays]
+    keys = [(k, s) for k, s, _ in _DATA_ARRAYS + layout.arrays]
     d = shape.n_state + shape.n_actions
     n = (range(2, shape.rows + 1) if not config.accumulate else data_rows)
     dims = {"n": n, "d": d, "m": shape.n_state, "d+1": d + 1, "d+2": d + 2}
@@ -481,7 +480,7 @@ def read_checkpoint(path):
             model = None
             if update > 0:
                 state = dict(meta["model"])
-                state.update(_model_arrays(archive, config, shape, update, rows))
+                state.update(_model_arrays(archive, config, shape, rows))
                 model = _restore_model(state, file)
             elif any(k.startswith("model:") for k in archive.headers):
                 raise RunDirectoryError(f"{file}: model arrays at update 0 (no model yet)")

@@ -312,3 +312,19 @@ def test_a_transition_log_with_impossible_values_is_refused(tmp_path, reference,
     rewrite(runs.transition_file(run, 1), **{member: value})
     with pytest.raises(runs.RunDirectoryError, match="update-0001.npz: not a transition log"):
         runs.read_transitions(run, 1)
+
+
+@pytest.mark.parametrize("model", ["het", "gp"])
+@pytest.mark.parametrize("accumulate", [False, True])
+def test_every_kind_of_checkpoint_passes_its_schema(tmp_path, model, accumulate):
+    """The schema is not stricter than the writer: both models, with and without kept data,
+    at update 0 and after updates."""
+    config = Config(**{**TINY, "model": model, "accumulate": accumulate})
+    with runs.Run.create(tmp_path / "run", config) as run:
+        assert runs.read_checkpoint(run.path)["model"] is None
+        run.step()
+        run.step()
+        state = runs.read_checkpoint(run.path)
+    assert state["update"] == 2 and len(state["data"]) == (80 if accumulate else 0)
+    np.testing.assert_array_equal(state["params"], run.trainer.policy.params)
+    runs.Run.resume(tmp_path / "run", {"updates": 3}).close()
