@@ -375,6 +375,8 @@ def test_far_inputs_within_the_supported_range_predict_the_prior(model):
     np.testing.assert_allclose(var, prior + noise, rtol=1e-15)
 
 
+# the duplicated rows are what makes K singular here
+@pytest.mark.filterwarnings("ignore::hetpg.gp.models.DuplicateRowsWarning")
 def test_non_positive_definite_kernel_raises_linalg_error_with_context():
     X = np.repeat(np.arange(5.0)[:, None], 2, axis=0)  # every point duplicated
     Y = np.c_[np.sin(X[:, 0]), np.cos(X[:, 0])]

@@ -7,7 +7,19 @@ query inputs ``Xs`` must lie within ``MAX_STANDARDISED_INPUT`` (1e100) training 
 deviations of the training mean in every column, so that the kernel's squared distances stay
 finite at every length scale above 1e-50 (the box allows 1e-3). Beyond about 40 length scales
 the kernel is exactly 0 anyway, so within the box the bound changes no prediction.
+
+Size. An exact fit holds a few dense (n, n) float64 matrices (``FIT_MATRICES``, measured:
+docs/notes/gp.md); ``check_fit_memory`` refuses a fit that needs more than the memory the system
+reports available (``available_memory``) before anything of that size is allocated.
+
+Copies. ``warn_duplicate_rows`` warns where rows of (X, Y) repeat exactly: the likelihood reads
+copies as independent observations that agree exactly, i.e. as evidence of no noise.
 """
+
+import contextlib
+import contextvars
+import os
+import warnings
 
 import numpy as np
 
@@ -28,6 +40,25 @@ MAX_STANDARDISED_INPUT = 1e100
 1e-50 stay finite (float64 overflows at 1.8e308)."""
 
 _OPTIMIZERS = OPTIMIZERS + (None,)
+
+FIT_MATRICES = {"GP": (1, 3), "HeteroscedasticGP": (2, 6)}
+"""{model: (a, b)}: a fit of m outputs holds at most a m + b float64 (n, n) matrices at once
+(the fitted factors, a per output, and one evidence evaluation's kernel, factor and inverse
+with their temporaries; for HeteroscedasticGP also a warm start's predictions); measured peaks:
+docs/notes/gp.md. HeteroscedasticGP adds its (m, n, n_samples) base draws."""
+
+
+class FitMemoryError(MemoryError, ValueError):
+    """An exact fit would need more memory than is available; raised before allocating it."""
+
+
+class DuplicateRowsWarning(UserWarning):
+    """Rows of the training data repeat exactly (the same x and the same y)."""
+
+
+# True inside a fit whose data were checked: the standard GP that starts Alg. 1 sees the same
+# data and need not check (or warn) again.
+_CHECKED = contextvars.ContextVar("hetpg_gp_fit_checked", default=False)
 
 
 # -- settings ------------------------------------------------------------------------------
@@ -175,3 +206,121 @@ def as_hyperparameters(theta, n_outputs, n_params, name):
     if not np.all(np.isfinite(theta)):
         raise ValueError(f"{name} contains NaN or inf")
     return theta
+
+
+# -- size and copies -----------------------------------------------------------------------
+
+
+def _meminfo_available():
+    """MemAvailable of /proc/meminfo in bytes, or None where there is none (not Linux)."""
+    try:
+        with open("/proc/meminfo") as meminfo:
+            for line in meminfo:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        return None
+    return None
+
+
+def _cgroup_headroom():
+    """The memory cgroup's limit minus its usage in bytes (v2, then v1), or None if unlimited."""
+    for limit_file, usage_file in (("memory.max", "memory.current"),
+                                   ("memory/memory.limit_in_bytes",
+                                    "memory/memory.usage_in_bytes")):
+        try:
+            with open(f"/sys/fs/cgroup/{limit_file}") as f:
+                limit = f.read().strip()
+            with open(f"/sys/fs/cgroup/{usage_file}") as f:
+                usage = int(f.read().strip())
+        except (OSError, ValueError):
+            continue
+        # v2 says "max", v1 a number near 2**63, where no limit is set
+        if limit == "max" or int(limit) >= 2 ** 60:
+            return None
+        return max(int(limit) - usage, 0)
+    return None
+
+
+def available_memory():
+    """(bytes, where they were read) the system reports this process can still allocate:
+    MemAvailable of /proc/meminfo, capped by the memory cgroup's headroom (containers), else
+    the available physical pages of os.sysconf; (None, None) where none of them is known."""
+    candidates = []
+    meminfo = _meminfo_available()
+    if meminfo is not None:
+        candidates.append((meminfo, "MemAvailable in /proc/meminfo"))
+    headroom = _cgroup_headroom()
+    if headroom is not None:
+        candidates.append((headroom, "the memory cgroup's limit minus its usage"))
+    if not candidates:
+        try:
+            pages = os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+        except (ValueError, OSError, AttributeError):
+            return None, None
+        if pages > 0:
+            candidates.append((pages, "os.sysconf('SC_AVPHYS_PAGES')"))
+    return min(candidates, default=(None, None))
+
+
+def _format_bytes(size):
+    for unit in ("B", "KiB", "MiB", "GiB", "TiB", "PiB"):
+        if size < 1024 or unit == "PiB":
+            return f"{size:.0f} {unit}" if unit == "B" else f"{size:.3g} {unit}"
+        size /= 1024
+
+
+def fit_bytes(model, n, m, n_samples=0):
+    """Bytes an exact fit of `model` ("GP" or "HeteroscedasticGP") on n rows and m outputs holds
+    at its peak (``FIT_MATRICES``), with n_samples base draws per row and output."""
+    per_output, shared = FIT_MATRICES[model]
+    return 8 * ((per_output * m + shared) * n * n + m * n * n_samples)
+
+
+def check_fit_memory(model, n, m, n_samples=0):
+    """Raise FitMemoryError if an exact fit of n rows, m outputs needs more memory than
+    ``available_memory`` reports (no check where it reports none)."""
+    if _CHECKED.get():
+        return
+    needed = fit_bytes(model, n, m, n_samples)
+    limit, source = available_memory()
+    if limit is None or needed <= limit:
+        return
+    per_output, shared = FIT_MATRICES[model]
+    matrices = per_output * m + shared
+    # the largest n whose fit fits in the limit: 8 (matrices n^2 + m n_samples n) <= limit
+    b = m * n_samples
+    n_max = int((-b + np.sqrt(b * b + 4.0 * matrices * limit / 8)) / (2 * matrices))
+    raise FitMemoryError(
+        f"X has n={n} rows: an exact {model} fit of {m} output(s) needs about "
+        f"{_format_bytes(needed)} ({matrices} float64 (n, n) matrices), more than the "
+        f"{_format_bytes(limit)} available ({source}): fit a subsample of at most {n_max} "
+        f"rows, or use a sparse GP (inducing points) for data this large")
+
+
+def warn_duplicate_rows(X, Y, stacklevel):
+    """Warn (DuplicateRowsWarning) if rows of X: (n, d) with Y: (n, m) repeat exactly."""
+    if _CHECKED.get():
+        return
+    n = X.shape[0]
+    distinct = len(np.unique(np.column_stack([X, Y]), axis=0))
+    if distinct == n:
+        return
+    warnings.warn(
+        f"X, Y: {n - distinct} of {n} rows are exact copies of another row (the same x and the "
+        f"same y; {distinct} distinct rows): a GP reads copies as independent observations "
+        f"that agree exactly, i.e. as evidence of no noise, which pulls the learned noise "
+        f"toward its floor (all the way when many rows are copies); "
+        f"drop the copies (e.g. np.unique(np.column_stack([X, Y]), axis=0)) unless they are "
+        f"real repeated measurements. Repeated inputs with different y are fine",
+        DuplicateRowsWarning, stacklevel=stacklevel + 1)
+
+
+@contextlib.contextmanager
+def data_checked():
+    """Within: fits skip ``check_fit_memory`` and ``warn_duplicate_rows`` (the caller did)."""
+    token = _CHECKED.set(True)
+    try:
+        yield
+    finally:
+        _CHECKED.reset(token)

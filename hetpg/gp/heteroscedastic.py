@@ -126,10 +126,11 @@ class HeteroscedasticGP(Standardised):
         init: None (start from a standard GP fit), or a fitted HeteroscedasticGP / GP whose
         hyperparameters (and noise function, evaluated at the new X) start the EM.
         """
-        self._set_data(X, Y)
+        self._set_data(X, Y, n_samples=self.n_samples)
         n, m = self._X.shape[0], self.n_outputs_
         rng = np.random.default_rng(self.seed)
-        theta_f, theta_h, noise = self._initial_state(init, rng)
+        with _validation.data_checked():  # the standard GP that starts Alg. 1 sees these data
+            theta_f, theta_h, noise = self._initial_state(init, rng)
         f_curvature = self._carried_curvature(init, "_f_curvature", theta_f.shape[1])
         h_curvature = self._carried_curvature(init, "_h_curvature", theta_h.shape[1])
         # Alg. 1 line 6's base draws, once per fit (common random numbers), for either

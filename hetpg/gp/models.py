@@ -9,17 +9,22 @@ affine map), which is what scikit-learn reports on the unscaled targets.
 
 Hyperparameters are plain numpy arrays in natural logarithms, standardised units, one row per
 output; assigning to them re-conditions the model (the Cholesky factors are recomputed).
+
+Before a fit allocates anything of size n^2, it refuses data whose exact fit needs more memory
+than is available (``FitMemoryError``, a MemoryError and a ValueError) and warns of rows of
+(X, Y) that are exact copies of another (``DuplicateRowsWarning``): hetpg.gp._validation.
 """
 
 import numpy as np
 
 from hetpg.gp import _validation, box
+from hetpg.gp._validation import DuplicateRowsWarning, FitMemoryError
 from hetpg.gp.evidence import Evidence
 from hetpg.gp.linalg import DEFAULT_JITTER, DEFAULT_MAX_JITTER, Posterior
 from hetpg.gp.search import maximise
 from hetpg.gp.state import encode, restorable
 
-__all__ = ["GP"]
+__all__ = ["GP", "DuplicateRowsWarning", "FitMemoryError"]
 
 STD_FLOOR = 1e-12
 """Standard deviations below this are replaced by 1 when standardising (constant columns)."""
@@ -42,8 +47,13 @@ class Standardised:
     at).
     """
 
-    def _set_data(self, X, Y):
+    def _set_data(self, X, Y, n_samples=0):
+        """Validate and standardise the training data of a fit, refusing a fit too large for
+        the available memory (n_samples: base draws per row and output) and warning of rows
+        that repeat exactly, before anything of size n^2 is allocated."""
         X, Y, self._y_was_1d = _validation.as_training_data(X, Y)
+        _validation.check_fit_memory(self._STATE_CLASS, X.shape[0], Y.shape[1], n_samples)
+        _validation.warn_duplicate_rows(X, Y, stacklevel=3)  # the caller of fit
         self._x_mean, self._x_std = standardiser(X)
         self._y_mean, self._y_std = standardiser(Y)
         self._X = (X - self._x_mean) / self._x_std
