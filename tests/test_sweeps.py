@@ -432,3 +432,210 @@ def test_ray_workers_get_the_process_defaults_in_a_cluster_they_joined(tmp_path,
     sweeps.run_sweep([sweeps.Point("env", "e0", scope["EnvTask"], {})], tmp_path / "results",
                      "$HETPG_NODE_WORK/runs", backend, progress=False)
     assert (tmp_path / "results" / "env" / "e0" / "env.txt").read_text() == "1 Agg"
+
+
+# -- results folders that cannot lose data (issue 26) --------------------------------------------
+
+
+def test_overlapping_results_and_work_folders_are_refused_before_anything_runs(tmp_path,
+                                                                            capsys):
+    for results, work in [("d", "d"), ("d/fig2-point-quick", "d"), ("d", "d/fig2-point-quick")]:
+        with pytest.raises(SystemExit) as exit_:
+            reproduce_main(*QUICK, "--workers", 1, "--results", tmp_path / results,
+                           "--work", tmp_path / work)
+        assert exit_.value.code == 2
+        err = capsys.readouterr().err
+        assert f"--results {tmp_path / results} and --work {tmp_path / work} overlap" in err
+        assert "Traceback" not in err and not (tmp_path / "d").exists()
+    (tmp_path / "real").mkdir()
+    (tmp_path / "link").symlink_to(tmp_path / "real")
+    points = [sweeps.Point("probe", "p0", SleepTask, dict(seconds=0.0, size=1))]
+    with pytest.raises(sweeps.SweepError, match="overlap"):
+        sweeps.run_sweep(points, tmp_path / "link", tmp_path / "real", progress=False)
+    # apart at the experiments' level, as --quick's default (runs/results-quick beside runs/)
+    report = sweeps.run_sweep(points, tmp_path / "w" / "results-quick", tmp_path / "w",
+                              progress=False)
+    assert report.finished == ["probe/p0"]
+
+
+def test_an_unset_variable_in_work_is_refused_not_made_a_folder(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.delenv("HETPG_NOPE", raising=False)
+    with pytest.raises(SystemExit) as exit_:
+        reproduce_main(*QUICK, "--workers", 1, "--results", tmp_path / "r", "--work",
+                       "$HETPG_NOPE/x")
+    assert exit_.value.code == 2
+    err = capsys.readouterr().err
+    assert "--work $HETPG_NOPE/x: $HETPG_NOPE is not set on" in err and "Traceback" not in err
+    assert list(tmp_path.iterdir()) == []
+    # where a node expands the path (Ray), the task fails with the same words
+    point = sweeps.Point("probe", "p0", SleepTask, dict(seconds=0.0, size=1))
+    with pytest.raises(sweeps.SweepError, match=r"\$\{HETPG_NOPE\} is not set"):
+        sweeps.run_point(point, "${HETPG_NOPE}/x")
+    monkeypatch.setenv("HETPG_NOPE", str(tmp_path / "set"))
+    assert sweeps.work_path("$HETPG_NOPE/x") == tmp_path / "set" / "x"
+
+
+SLEEPER = """
+import sys, time
+from hetpg import sweeps
+
+class Sleep:
+    check = staticmethod(lambda settings: None)
+    cost = staticmethod(lambda settings: 1.0)
+    finished = staticmethod(lambda point, folder: False)
+    summary = staticmethod(lambda folder: "slept")
+
+    @staticmethod
+    def run(point, folder, on_update=None):
+        time.sleep(float(sys.argv[2]))
+        return {"slept.txt": b"slept"}
+
+points = [sweeps.Point("probe", f"p{i}", Sleep, {}) for i in range(2)]
+sweeps.run_sweep(points, sys.argv[1], sys.argv[1] + "-work", progress=False)
+"""
+
+
+def test_one_driver_per_experiment_the_second_is_refused_at_once(tmp_path):
+    results = tmp_path / "results"
+    first = subprocess.Popen([sys.executable, "-c", SLEEPER, str(results), "3"], cwd=OUTSIDE,
+                             stderr=subprocess.PIPE, text=True)
+    try:
+        lock = results / "probe" / sweeps.store.LOCK
+        deadline = time.time() + 60
+        while not (lock.is_file() and lock.read_text().strip() == str(first.pid)):
+            assert first.poll() is None and time.time() < deadline, first.communicate()
+            time.sleep(0.02)
+        partial = results / "probe" / ".p9.partial.abc"  # as if the first were copying p9
+        partial.mkdir()
+        second = subprocess.run([sys.executable, "-c", SLEEPER, str(results), "0"],
+                                cwd=OUTSIDE, capture_output=True, text=True, timeout=60)
+        assert second.returncode == 1
+        assert (f"{results / 'probe'} is being swept by another driver (pid {first.pid}); "
+                "wait for it to finish or stop it") in second.stderr
+        assert partial.is_dir()  # not the second driver's to remove
+        points = [sweeps.Point("probe", "p0", SleepTask, dict(seconds=0.0, size=1))]
+        with pytest.raises(sweeps.SweepError, match=f"pid {first.pid}"):
+            sweeps.run_sweep(points, results, tmp_path / "w", progress=False)
+        other = [sweeps.Point("other", "p0", SleepTask, dict(seconds=0.0, size=1))]
+        assert sweeps.run_sweep(other, results, tmp_path / "w", progress=False).finished
+        assert first.wait(timeout=60) == 0, first.stderr.read()
+    finally:
+        first.kill()
+        first.wait()
+    assert sorted(p.name for p in (results / "probe").iterdir()) == [
+        ".p9.partial.abc", "p0", "p1", sweeps.SWEEP_LOG]  # the lock file goes with its driver
+    (results / "probe" / sweeps.store.LOCK).symlink_to(tmp_path / "victim")
+    with pytest.raises(sweeps.SweepError, match="is a symbolic link"):
+        sweeps.run_sweep(points, results, tmp_path / "w", progress=False)
+    assert not (tmp_path / "victim").exists()
+
+
+@pytest.mark.parametrize("text, message", [
+    ("[]", "expected an object, got []"),
+    ('{"sessions": 5}', "sessions: expected a list of an object, got 5"),
+    ('{"sessions": [1]}', "sessions[0]: expected an object, got 1"),
+    ('{"sessions": [{"wall_seconds": "abc", "finished": 1}]}',
+     "sessions[0].wall_seconds: expected a finite number >= 0, got 'abc'"),
+    ("[" * 100000 + "]" * 100000, "not valid JSON (nested too deep)"),
+])
+def test_a_corrupt_sweep_log_is_refused_on_a_rerun_and_kept(tmp_path, text, message):
+    log = tmp_path / "results" / "probe" / sweeps.SWEEP_LOG
+    log.parent.mkdir(parents=True)
+    log.write_text(text)
+    points = [sweeps.Point("probe", "p0", SleepTask, dict(seconds=0.0, size=1))]
+    with pytest.raises(sweeps.SweepError) as error:
+        sweeps.run_sweep(points, tmp_path / "results", tmp_path / "w", progress=False)
+    assert str(error.value).endswith(f"{log}: {message}") and "\n" not in str(error.value)
+    assert "a rerun would drop its records" in str(error.value)
+    assert log.read_text() == text and not (log.parent / "p0").exists()
+
+
+@pytest.mark.parametrize("text, message", [
+    ("[]", "expected an object, got []"), ('"x"', "expected an object, got 'x'"),
+    ('{"machine": 5, "seconds": 1}', "machine: expected a string, got 5"),
+    ('{"machine": "m"}', "seconds: missing (expected a finite number >= 0)"),
+])
+def test_a_damaged_run_record_is_one_line_naming_it(tmp_path, text, message):
+    (tmp_path / sweeps.RUN_INFO).write_text(text)
+    with pytest.raises(sweeps.SweepError) as error:
+        sweeps.read_run_info(tmp_path)
+    assert str(error.value) == f"not a sweep run record: {tmp_path / sweeps.RUN_INFO}: {message}"
+
+
+def test_results_that_cannot_be_written_are_one_line(tmp_path, monkeypatch, capsys):
+    plain = tmp_path / "plain"
+    plain.write_text("a file\n")
+    with pytest.raises(SystemExit) as exit_:
+        reproduce_main(*QUICK, "--workers", 1, "--results", plain, "--work", tmp_path / "w")
+    assert exit_.value.code == 2
+    err = capsys.readouterr().err
+    assert f"cannot create {plain / 'fig2-point-quick'}: Not a directory" in err
+    assert "Traceback" not in err and not (tmp_path / "w").exists()
+    # a full disk during the copy: the run stays in its work folder, the sweep stops
+    import errno
+
+    from hetpg.sweeps import store
+
+    def full(path, write):
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+    monkeypatch.setattr(store, "write_atomic", full)
+    points = [sweeps.Point("probe", "p0", SleepTask, dict(seconds=0.0, size=1))]
+    with pytest.raises(sweeps.StoreError, match=r"cannot write .*probe/p0: No space left on "
+                                                r"device; the run is kept in its work folder"):
+        sweeps.run_sweep(points, tmp_path / "results", tmp_path / "w", progress=False)
+    assert not (tmp_path / "results" / "probe" / "p0").exists()
+    assert not list((tmp_path / "results" / "probe").glob(".*partial*"))
+
+
+def _repo(tmp_path, monkeypatch, ignore="runs/\n"):
+    repo = tmp_path / "repo"
+    repo.mkdir()
+    _git(repo, "init", "-q")
+    (repo / ".gitignore").write_text(ignore)
+    for key, value in dict(GIT_AUTHOR_NAME="t", GIT_AUTHOR_EMAIL="t@example.com",
+                           GIT_COMMITTER_NAME="t", GIT_COMMITTER_EMAIL="t@example.com").items():
+        monkeypatch.setenv(key, value)
+    return repo
+
+
+def test_commit_holds_the_files_a_gitignore_ignores(tmp_path, monkeypatch):
+    repo = _repo(tmp_path, monkeypatch, ignore="runs/\n*.npz\n")
+    points = grid("tiny", TrainTask, ["point"], ["gp"], [2], 1, updates=1, n_samples=10,
+                  max_iter=2)
+    sweeps.run_sweep(points, repo / "results", repo / "runs", commit_runs=True, progress=False)
+    files = _git(repo, "ls-tree", "-r", "--name-only", "HEAD").split()
+    assert sorted(files) == sorted(
+        [f"results/{points[0].key}/{name}" for name in (*TrainTask.FILES, sweeps.RUN_INFO)]
+        + [f"results/tiny/{sweeps.SWEEP_LOG}"])
+    assert not _git(repo, "status", "--porcelain", "--ignored", "--",
+                    f"results/{points[0].key}")  # all of it committed
+    # a run finished without --commit is committed (ignored files too) by the next --commit
+    (repo / "results2").mkdir()
+    sweeps.run_sweep(points, repo / "results2", repo / "runs", progress=False)
+    sweeps.run_sweep(points, repo / "results2", repo / "runs", commit_runs=True, progress=False)
+    assert f"results2/{points[0].key}/{runs.POLICIES}" in _git(
+        repo, "ls-tree", "-r", "--name-only", "HEAD").split()
+
+
+def test_commit_checks_git_can_commit_before_anything_runs(tmp_path, monkeypatch):
+    repo = _repo(tmp_path, monkeypatch)
+    points = [sweeps.Point("probe", "p0", SleepTask, dict(seconds=0.0, size=1))]
+    for key in ("GIT_AUTHOR_NAME", "GIT_AUTHOR_EMAIL", "GIT_COMMITTER_NAME",
+                "GIT_COMMITTER_EMAIL", "EMAIL"):
+        monkeypatch.delenv(key, raising=False)
+    monkeypatch.setenv("HOME", str(tmp_path))
+    monkeypatch.setenv("GIT_CONFIG_NOSYSTEM", "1")
+    subprocess.run(["git", "-C", str(repo), "config", "user.useConfigOnly", "true"], check=True)
+    with pytest.raises(sweeps.SweepError, match="--commit: git has no identity to commit with"):
+        sweeps.run_sweep(points, repo / "results", repo / "runs", commit_runs=True,
+                         progress=False)
+    assert not (repo / "results" / "probe").exists()
+    subprocess.run(["git", "-C", str(repo), "config", "user.name", "t"], check=True)
+    subprocess.run(["git", "-C", str(repo), "config", "user.email", "t@example.com"], check=True)
+    _git(repo, "commit", "-q", "--allow-empty", "-m", "start")
+    _git(repo, "checkout", "-q", "--detach")
+    with pytest.warns(sweeps.SweepWarning, match="HEAD is detached"):
+        sweeps.run_sweep(points, repo / "results", repo / "runs", commit_runs=True,
+                         progress=False)
+    assert "results: probe/p0: slept" in _git(repo, "log", "--format=%s")

@@ -7,7 +7,9 @@ benchmark's probes: ``scripts/bench.py``). The rooms:
 
     points.py     Point, the task interface, run_point (one point, wherever it runs), machine()
     backends.py   where run_point executes: InProcess, ProcessPool, Ray; make_backend
-    store.py      results folders (replaced whole), sweep-run.json, the session log sweep.json
+    store.py      results folders (replaced whole), sweep-run.json, the session log sweep.json,
+                  the one-driver lock
+    schema.py     the typed checks of the JSON files a sweep reads
     commits.py    git: one commit per finished results folder
     driver.py     run_sweep (skip the finished, run the rest longest first, write, commit); Report
 
@@ -16,6 +18,7 @@ On disk:
     <work>/<experiment>/<name>/          the task's work folder (a run directory; git-ignored)
     <results>/<experiment>/<name>/       a finished point's small files and sweep-run.json
     <results>/<experiment>/sweep.json    one record per driver session
+    <results>/<experiment>/.sweep.lock   while a driver sweeps the experiment
 
 The driver alone writes results: a backend returns the files as bytes, so on a cluster whose
 nodes share no filesystem they still come back. With ``commit_runs`` the driver commits each
@@ -24,14 +27,15 @@ finished folder (and its experiment's sweep.json) to git as it arrives.
 
 from hetpg.sweeps.backends import InProcess, ProcessPool, Ray, make_backend, ray_endpoint
 from hetpg.sweeps.commits import check_committable, commit
-from hetpg.sweeps.driver import Report, pending_points, run_sweep
-from hetpg.sweeps.points import (BackendError, Outcome, Point, SweepError, default_workers,
-                                 machine, run_point, work_path)
-from hetpg.sweeps.store import (RUN_INFO, SWEEP_LOG, read_run_info, read_sessions,
-                                remove_partial, results_folder, write_results)
+from hetpg.sweeps.driver import Report, check_apart, pending_points, run_sweep
+from hetpg.sweeps.points import (BackendError, Outcome, Point, SweepError, SweepWarning,
+                                 default_workers, machine, run_point, work_path)
+from hetpg.sweeps.store import (RUN_INFO, SWEEP_LOG, StoreError, SweepLock, read_run_info,
+                                read_sessions, remove_partial, results_folder, write_results)
 
 __all__ = ["BackendError", "InProcess", "Outcome", "Point", "ProcessPool", "RUN_INFO", "Ray",
-           "Report", "SWEEP_LOG", "SweepError", "check_committable", "commit", "default_workers",
-           "machine", "make_backend", "pending_points", "ray_endpoint", "read_run_info",
-           "read_sessions", "remove_partial", "results_folder", "run_point", "run_sweep",
-           "work_path", "write_results"]
+           "Report", "SWEEP_LOG", "StoreError", "SweepError", "SweepLock", "SweepWarning",
+           "check_apart", "check_committable", "commit", "default_workers", "machine",
+           "make_backend", "pending_points", "ray_endpoint", "read_run_info", "read_sessions",
+           "remove_partial", "results_folder", "run_point", "run_sweep", "work_path",
+           "write_results"]

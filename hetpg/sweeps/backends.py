@@ -183,6 +183,7 @@ class Ray:
         except ImportError:
             raise SweepError("Ray is not installed: pip install 'hetpg[cluster]'") from None
         self.ray = ray
+        self.remote = address is not None  # a cluster's nodes expand --work themselves
         start = time.perf_counter()
         self.owned = not ray.is_initialized()
         # The process defaults of hetpg.runtime, for workers not started by our entry point: for

@@ -6,20 +6,22 @@ A point is finished when its task says its results folder holds it; a restarted 
 those and the task resumes the others from their work directories.
 """
 
+import contextlib
 import dataclasses
 import datetime
 import os
 import pathlib
 import statistics
 import time
+import warnings
 
 from tqdm import tqdm
 
 from hetpg.sweeps.backends import InProcess
 from hetpg.sweeps.commits import check_committable, commit_point, uncommitted
-from hetpg.sweeps.points import SweepError
-from hetpg.sweeps.store import (RUN_INFO, SessionLog, remove_partial, results_folder, run_info,
-                                write_results)
+from hetpg.sweeps.points import SweepError, SweepWarning, work_path
+from hetpg.sweeps.store import (RUN_INFO, SessionLog, StoreError, SweepLock, read_sessions,
+                                remove_partial, results_folder, run_info, write_results)
 
 
 @dataclasses.dataclass
@@ -70,6 +72,13 @@ def run_sweep(points, results="results", work="runs", backend=None, commit_runs=
     task runs; otherwise it is made absolute here). backend: :func:`make_backend`'s (default:
     in-process). commit_runs: commit each finished results folder to git. A session with
     nothing to run leaves sweep.json as it was.
+
+    Refused (SweepError) before anything runs: an experiment's results folder that is (or lies
+    in, or holds) an experiment's work folder (a finished run's copy would replace the run);
+    a $VAR in `work` unset here (unless the backend is a remote cluster, whose nodes expand
+    it); another driver on one of the experiments (:class:`hetpg.sweeps.store.SweepLock`);
+    a sweep.json that is not a sweep log; with `commit_runs`, a results folder git cannot
+    commit (a detached HEAD is a :class:`SweepWarning`).
     """
     keys = [p.key for p in points]
     if len(set(keys)) != len(keys):
@@ -82,17 +91,41 @@ def run_sweep(points, results="results", work="runs", backend=None, commit_runs=
     if not work.startswith("~") and "$" not in work:
         work = os.path.abspath(work)
     experiments = list(dict.fromkeys(p.experiment for p in points))
+    if not getattr(backend, "remote", False):
+        check_apart(results, work_path(work), experiments)
+    if commit_runs:
+        for message in check_committable(results):
+            warnings.warn(message, SweepWarning, stacklevel=2)
+    backend = InProcess() if backend is None else backend
+    with SweepLock(results, experiments):
+        for experiment in experiments:
+            read_sessions(results, experiment)
+        return _run(points, results, work, backend, commit_runs, progress, experiments)
+
+
+def check_apart(results, work, experiments):
+    """SweepError naming both when an experiment's results folder is, lies in or holds an
+    experiment's work folder (symbolic links resolved)."""
+    for e in experiments:
+        kept = pathlib.Path(os.path.realpath(pathlib.Path(results) / e))
+        for f in experiments:
+            ran = pathlib.Path(os.path.realpath(pathlib.Path(work) / f))
+            if kept == ran or kept in ran.parents or ran in kept.parents:
+                raise SweepError(f"--results {results} and --work {work} overlap ({kept} and "
+                                 f"{ran}): a finished run's results would replace its run "
+                                 "directory; choose folders apart")
+
+
+def _run(points, results, work, backend, commit_runs, progress, experiments):
     remove_partial(results, experiments)
     todo, done = pending_points(points, results)
     if commit_runs:
-        check_committable(results)
         changed = uncommitted(results)
         for point in done:  # finished in a session that did not commit them
             folder = results_folder(results, point).resolve()
             if any(path == folder or folder in path.parents for path in changed):
                 commit_point(results, point)
     todo.sort(key=lambda p: -p.task.cost(p.settings))
-    backend = InProcess() if backend is None else backend
     started = datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")
     logs = {e: SessionLog(results, e, backend, started)  # the experiments with work to do
             for e in dict.fromkeys(p.experiment for p in todo)}
@@ -142,14 +175,19 @@ def run_sweep(points, results="results", work="runs", backend=None, commit_runs=
                                     f"{time.perf_counter() - since:.0f}s", refresh=True)
     except BaseException:
         backend.close(cancel=True)
+        with contextlib.suppress(StoreError):  # the error in flight says more
+            _close_logs(bar, report, t0, logs)
         raise
-    finally:
-        bar.close()
-        report.wall_seconds = time.perf_counter() - t0
-        for log in logs.values():
-            log.update()
+    _close_logs(bar, report, t0, logs)
     backend.close()
     return report
+
+
+def _close_logs(bar, report, t0, logs):
+    bar.close()
+    report.wall_seconds = time.perf_counter() - t0
+    for log in logs.values():
+        log.update()
 
 
 def _bar_updater(bar, point, submitted):

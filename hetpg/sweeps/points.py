@@ -6,11 +6,16 @@ import dataclasses
 import os
 import pathlib
 import platform
+import re
 import time
 
 
 class SweepError(ValueError):
     """A sweep that cannot start or continue as asked; the message names the path or point."""
+
+
+class SweepWarning(UserWarning):
+    """Something a sweep does as asked but the caller should know (a commit on no branch)."""
 
 
 class BackendError(SweepError):
@@ -54,9 +59,20 @@ class Outcome:
     machine: str
 
 
+_VARIABLE = re.compile(r"\$(\w+|\{[^}]*\})")
+
+
 def work_path(work):
-    """The work root as the machine running a task sees it (~ and $VARS expanded there)."""
-    return pathlib.Path(os.path.expandvars(os.path.expanduser(str(work))))
+    """The work root as the machine running a task sees it (~ and $VARS expanded there);
+    SweepError naming a variable that is not set there (os.path.expandvars would leave it, and
+    the run would go to a folder literally named ``$NOPE``)."""
+    work = str(work)
+    unset = [m.group(0) for m in _VARIABLE.finditer(work)
+             if m.group(1).strip("{}") not in os.environ]
+    if unset:
+        where = platform.node() or "this machine"
+        raise SweepError(f"--work {work}: {unset[0]} is not set on {where}")
+    return pathlib.Path(os.path.expandvars(os.path.expanduser(work)))
 
 
 def run_point(point, work, on_update=None):
