@@ -34,6 +34,11 @@ ROOT = pathlib.Path(__file__).resolve().parent.parent
      "argument --trajectories: expected a positive integer, got 0"),
     (["fig3a", "--trajectories", "x"], "argument --trajectories: expected a positive integer"),
     (["fig2", "--trials", "0"], "argument --trials: expected a positive integer, got 0"),
+    (["fig2", "--trials", "99999999999999999999", "--aggregate-only"],
+     "argument --trials: expected at most 10000, got 99999999999999999999"),
+    (["fig3a", "--trials", "10000", "--trajectories", *map(str, range(1, 60))],
+     "argument --trials: expected a grid of at most 1000000 points per domain (models x N x "
+     "trials is 1180000), got 10000"),
     (["all", "--trials", "-3"], "argument --trials: expected a positive integer, got -3"),
     (["fig4", "--trajectories", "5", "10"],
      "argument --trajectories: expected one N for fig4 (it shows one run)"),
@@ -422,3 +427,131 @@ def test_all_quick_completes_on_a_pool(tmp_path):
                  "fig3b-auv", "fig4-point", "fig4-usv"):
         assert (tmp_path / "results" / f"{name}-quick.csv").is_file()
         assert (tmp_path / "results" / f"{name}-quick.png").is_file()
+
+
+# -- what an aggregate leaves out, it names (issue 26) -------------------------------------------
+
+
+def test_an_aggregate_names_the_runs_it_leaves_out(tmp_path, capsys):
+    results = tmp_path / "results"
+    folder = results / "fig2-usv"
+    for trial in range(4):
+        make_run(folder / f"usv-het-n5-t{trial}", "het", trial,
+                 [-900, -500, -300, -200, -100 * (trial + 1)], [50.0] * (U + 1), mse=1.0)
+    metrics = folder / "usv-het-n5-t3" / "metrics.csv"
+    metrics.write_bytes(metrics.read_bytes()[:-7])  # cut mid-row, as a full disk leaves it
+    short = folder / "usv-het-n5-t2" / "metrics.csv"
+    short.write_text("".join(short.read_text().splitlines(keepends=True)[:-1]))
+    make_run(folder / "usv-het-n5-t99", "het", 99, [-900] * (U + 1), [50.0] * (U + 1), mse=1.0)
+    (folder / "usv-het-n5-t1" / "config.json").unlink()
+    args = ["fig2", "--domain", "usv", "--updates", str(U), "--trials", "4", "--trajectories",
+            "5", "--models", "het", "--aggregate-only", "--results", str(results)]
+    assert reproduce.main(args) == 0
+    out = capsys.readouterr().out.splitlines()
+    left = [line for line in out if " left out " in line]
+    assert left[0] == "fig2-usv: left out fig2-usv/usv-het-n5-t1: no config.json"
+    assert left[1] == ("fig2-usv: left out fig2-usv/usv-het-n5-t2: metrics.csv holds 3 "
+                       "updates of the 4 asked")
+    assert left[2].startswith(f"fig2-usv: left out fig2-usv/usv-het-n5-t3: {metrics}")
+    assert left[3] == ("fig2-usv: left out fig2-usv/usv-het-n5-t99: not a run of the grid "
+                       "tabulated")
+    assert len(left) == 4 and any(line.startswith("fig2-usv: wrote ") for line in out)
+    with open(results / "fig2-usv.csv") as f:
+        assert [r["trials"] for r in csv.DictReader(f)] == ["1"]
+
+
+def model_error_file(folder, point, diverged=None, **changes):
+    """A model-error.json of `point` with chosen horizontal errors (no model test)."""
+    names = domains.get(point.settings["domain"]).state_names
+    errors = {v: 1.0 for v in names}
+    result = dict(format=ModelErrorTask.FORMAT, version=ModelErrorTask.VERSION,
+                  settings=point.settings, state_names=list(names), n_train=20,
+                  fit_seconds=1.0, em_iterations=None, em_iterations_per_output=None,
+                  em_converged=None, rollout=dict(errors, **(diverged or {})),
+                  rollout_observed=errors, one_step=errors,
+                  no_change_rollout={v: 5.0 for v in names})
+    result.update(changes)
+    for key in [k for k, v in changes.items() if v is KeyError]:
+        del result[key]
+    sweeps.write_results(folder, {ModelErrorTask.FILE: json.dumps(result).encode()})
+
+
+def test_an_infinite_rollout_error_makes_an_infinite_mean(tmp_path):
+    (experiment,) = registry.get("fig3a").build("point", trials=3, trajectories=[1],
+                                                models=["gp"])
+    results = tmp_path / "results"
+    for point in experiment.points:  # trial 2's rollout diverged: x is stored as null
+        model_error_file(sweeps.results_folder(results, point), point,
+                         diverged={"x": None} if point.settings["seed"] == 2 else {})
+    assert ModelErrorTask.summary(sweeps.results_folder(results, experiment.points[2])) == (
+        "horizontal-position rollout MSE inf")
+    experiment.kind.summarise(experiment, results)
+    with open(results / "fig3a-point.csv") as f:
+        (row,) = csv.DictReader(f)
+    assert row["trials"] == "3"
+    assert (row["horizontal_mse_mean"], row["horizontal_mse_se"]) == ("inf", "")
+    assert row["horizontal_mse_median"] == "1"  # per trial 1, 1, inf
+    assert (row["rollout_mse_x_mean"], row["rollout_mse_y_mean"]) == ("inf", "1")
+    assert "| 1 | 5 ± 0 | inf | 1 |" in experiment.kind.markdown(experiment, results)
+
+
+@pytest.mark.parametrize("changes, why", [
+    (dict(version=2), "format 'hetpg.model-error' version 2 (this hetpg reads "
+                      "'hetpg.model-error' version 1)"),
+    (dict(rollout=None), "rollout: expected an object of a number >= 0 or null (infinite), "
+                         "got None"),
+    (dict(rollout=[1]), "rollout: expected an object of a number >= 0 or null (infinite), "
+                        "got [1]"),
+    (dict(rollout={}), "rollout: expected an object of a number >= 0 or null (infinite) with "
+                       "keys ['x', 'x_dot', 'y', 'y_dot'], got {}"),
+    (dict(one_step=KeyError), "one_step: missing (expected an object of a number >= 0 or "
+                              "null (infinite))"),
+    (dict(rollout={"x": "1"}), "rollout.x: expected a number >= 0 or null (infinite), got '1'"),
+    (None, "not valid JSON (nested too deep)"),
+])
+def test_a_damaged_model_test_is_left_out_by_name(tmp_path, capsys, changes, why):
+    (experiment,) = registry.get("fig3a").build("point", trials=2, trajectories=[1],
+                                                models=["gp"])
+    results = tmp_path / "results"
+    good, bad = experiment.points
+    model_error_file(sweeps.results_folder(results, good), good)
+    folder = sweeps.results_folder(results, bad)
+    path = folder / ModelErrorTask.FILE
+    if changes is None:
+        folder.mkdir(parents=True)
+        path.write_text("[" * 100000 + "]" * 100000)
+    else:
+        model_error_file(folder, bad, **changes)
+    assert reproduce.main(["fig3a", "--domain", "point", "--trials", "2", "--trajectories", "1",
+                           "--models", "gp", "--aggregate-only", "--results",
+                           str(results)]) == 0
+    out = capsys.readouterr().out
+    assert (f"fig3a-point: left out {bad.key}: not a model-test result: {path}: {why}\n"
+            in out)
+    with open(results / "fig3a-point.csv") as f:
+        assert [r["trials"] for r in csv.DictReader(f)] == ["1"]
+
+
+@pytest.mark.parametrize("name, text, message", [
+    (sweeps.SWEEP_LOG, '{"sessions": 5}', "sessions: expected a list of an object, got 5"),
+    (sweeps.SWEEP_LOG, '{"sessions": [{"wall_seconds": "abc", "finished": 1}]}',
+     "sessions[0].wall_seconds: expected a finite number >= 0, got 'abc'"),
+    (f"point-gp-n1-t0/{sweeps.RUN_INFO}", '{"machine": 5, "seconds": 1.0}',
+     "machine: expected a string, got 5"),
+    (f"point-gp-n1-t0/{sweeps.RUN_INFO}", "[" * 100000, "not valid JSON (nested too deep)"),
+])
+def test_a_damaged_sweep_record_fails_the_aggregate_in_one_line(tmp_path, capsys, name, text,
+                                                               message):
+    (experiment,) = registry.get("fig3a").build("point", trials=1, trajectories=[1],
+                                                models=["gp"])
+    results = tmp_path / "results"
+    (point,) = experiment.points
+    model_error_file(sweeps.results_folder(results, point), point)
+    (results / "fig3a-point" / name).write_text(text)
+    with pytest.raises(SystemExit) as exit_:
+        reproduce.main(["fig3a", "--domain", "point", "--trials", "1", "--trajectories", "1",
+                        "--models", "gp", "--aggregate-only", "--results", str(results)])
+    assert exit_.value.code == 1
+    err = capsys.readouterr().err
+    assert err.endswith(f"{results / 'fig3a-point' / name}: {message}\n")
+    assert err.count("\n") == 1 and "Traceback" not in err

@@ -15,6 +15,7 @@ node). Without a --domain, every domain of the figure.
 import argparse
 import pathlib
 import sys
+import warnings
 
 from hetpg import checks, cli, sweeps
 from hetpg.experiments import registry
@@ -103,6 +104,12 @@ def build_experiments(args):
     return built
 
 
+def _warning_line(prog):
+    def show(message, category, filename, lineno, file=None, line=None):
+        print(f"{prog}: warning: {message}", file=sys.stderr if file is None else file)
+    return show
+
+
 def main(argv=None):
     p = parser()
     args = p.parse_args(argv)
@@ -120,9 +127,12 @@ def main(argv=None):
         except sweeps.SweepError as error:
             p.error(f"argument --ray: {error}" if args.ray else str(error))
         try:
-            report = sweeps.run_sweep(points, args.results, args.work, backend,
-                                      commit_runs=args.commit, progress=not args.no_progress)
-        except sweeps.BackendError as error:
+            with warnings.catch_warnings():
+                warnings.simplefilter("always", sweeps.SweepWarning)
+                warnings.showwarning = _warning_line(p.prog)
+                report = sweeps.run_sweep(points, args.results, args.work, backend,
+                                          commit_runs=args.commit, progress=not args.no_progress)
+        except (sweeps.BackendError, sweeps.StoreError) as error:  # mid-sweep: runs are kept
             p.exit(1, f"{p.prog}: error: {error}\n")
         except (sweeps.SweepError, checks.SettingError) as error:
             backend.close()
@@ -137,10 +147,14 @@ def main(argv=None):
         kind = experiment.kind
         try:
             # the tables cover the experiment's every finished run, not only this grid's part
-            written = kind.summarise(kind.covering(experiment), args.results)
+            covered = kind.covering(experiment)
+            written = kind.summarise(covered, args.results)
+            omitted = kind.left_out(covered, args.results)
             tables = kind.markdown(experiment, args.results) if args.markdown else ""
         except (sweeps.SweepError, ValueError, OSError) as error:
             p.exit(1, f"{p.prog}: error: {experiment.name}: {error}\n")
+        for key, why in omitted:
+            print(f"{experiment.name}: left out {key}: {why}")
         if written:
             print(f"{experiment.name}: wrote " + ", ".join(str(w) for w in written))
         else:

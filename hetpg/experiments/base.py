@@ -5,8 +5,11 @@ import dataclasses
 import pathlib
 
 from hetpg import checks, plot, sweeps
-from hetpg.experiments.tables import read_table, write_table
+from hetpg.experiments.tables import left_out, read_table, write_table
 from hetpg.pg import MODELS
+
+MAX_TRIALS = 10_000
+MAX_POINTS = 1_000_000  # an experiment's grid (the paper's largest: 400 points)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -98,6 +101,8 @@ class Kind:
             names = (domain,)
         if trials is not None:
             checks.positive_int("trials", trials)
+            if trials > MAX_TRIALS:
+                raise checks.SettingError("trials", f"at most {MAX_TRIALS}", trials)
         if updates is not None:
             checks.positive_int("updates", updates)
         if trajectories is not None:
@@ -110,7 +115,12 @@ class Kind:
                 raise checks.SettingError("models", "at least one model", models)
         self.check_options(trajectories, models)
         models = [m for m in MODELS if m in models] if models else list(MODELS)
+        self.check_size(quick, trials, trajectories, models)
         return [self.experiment(d, quick, trials, updates, trajectories, models) for d in names]
+
+    def check_size(self, quick, trials, trajectories, models):
+        """SettingError for a grid of more than MAX_POINTS points (checked before it is
+        built)."""
 
     def check_options(self, trajectories, models):
         """SettingError for options this kind cannot honour (trajectories, models: checked
@@ -119,6 +129,11 @@ class Kind:
     def covering(self, experiment):
         """`experiment` with every point the tables should cover (itself by default)."""
         return experiment
+
+    def left_out(self, experiment, results="results"):
+        """[(run, why)] of the results folders of `experiment`'s points that its tables leave
+        out because they do not hold the run finished."""
+        return left_out(experiment.points, pathlib.Path(results))
 
     def summarise(self, experiment, results="results"):
         """Writes results/<experiment>.csv (and each further table: <experiment>-<table>.csv)
@@ -156,6 +171,27 @@ class GridKind(Kind):
 
     def scale(self, quick=False):
         return self.quick_scale if quick else self.paper_scale
+
+    def check_size(self, quick, trials, trajectories, models):
+        scale = self.scale(quick)
+        size = len(models) * len(trajectories or scale.trajectories) * (trials or scale.trials)
+        if size > MAX_POINTS:
+            raise checks.SettingError(
+                "trials", f"a grid of at most {MAX_POINTS} points per domain (models x N x "
+                f"trials is {size})", trials or scale.trials)
+
+    def left_out(self, experiment, results="results"):
+        """As ``Kind.left_out``, and every other folder in results/<experiment>/: a run of
+        another grid (more trials, other N) the tables do not cover."""
+        results = pathlib.Path(results)
+        out = super().left_out(experiment, results)
+        folder = results / experiment.name
+        names = {p.name for p in experiment.points if p.experiment == experiment.name}
+        if folder.is_dir():
+            out += [(f"{experiment.name}/{f.name}", "not a run of the grid tabulated")
+                    for f in sorted(folder.iterdir())
+                    if f.is_dir() and not f.name.startswith(".") and f.name not in names]
+        return out
 
     def scale_text(self):
         """The grid sizes in words, for --help."""

@@ -14,6 +14,10 @@ stays at the true start), on the same trials' test trajectories, and ``sweep_wal
 (``no_change_rollout``); for results written before it did, the test trajectory is regenerated
 from its seed (``random_policy_data`` is deterministic, so this holds while the domain's
 dynamics are unchanged).
+
+An error model-error.json stores as null is infinite (JSON has no inf; a rollout that diverged):
+a mean over trials with one is infinite ("inf" in the CSV, its SE blank), not a mean over the
+others.
 """
 
 import math
@@ -25,7 +29,7 @@ from hetpg.experiments.base import GridKind
 from hetpg.experiments.model_test import horizontal, no_change_errors
 from hetpg.experiments.tables import (count_of, finished, markdown_table, mean_and_se,
                                       mean_se, number, provenance)
-from hetpg.experiments.tasks import ModelErrorTask
+from hetpg.experiments.tasks import ModelErrorTask, mse_value
 from hetpg.pg import MODELS
 
 
@@ -96,24 +100,24 @@ def model_error_table(experiment, results):
                 regenerated[key] = dict(zip(domain.state_names, no_change_errors(
                     experiment.domain, *key)["rollout"]))
             errors = regenerated[key]
-        return float(np.mean([_nan(errors[v]) for v in planar]))
+        return float(np.mean([mse_value(errors[v]) for v in planar]))
 
     rows = []
     for (model, n), results_ in sorted(groups.items(), key=lambda item: (
             MODELS.index(item[0][0]), item[0][1])):
         row = dict(domain=experiment.domain, model=model, N=n, trials=len(results_),
                    horizon=results_[0]["settings"].get("horizon"))
-        per_trial = [_nan(np.mean([_nan(r["rollout"][v]) for v in planar]))
+        per_trial = [float(np.mean([mse_value(r["rollout"][v]) for v in planar]))
                      for r in results_]
-        mean, se = mean_and_se(per_trial)
+        mean, se = error_mean_and_se(per_trial)
         row.update(horizontal_mse_mean=mean, horizontal_mse_se=se,
                    horizontal_mse_median=float(np.median(per_trial)))
         for v in domain.state_names:
-            mean, se = mean_and_se([_nan(r["rollout"][v]) for r in results_])
+            mean, se = error_mean_and_se([mse_value(r["rollout"][v]) for r in results_])
             row.update({f"rollout_mse_{v}_mean": mean, f"rollout_mse_{v}_se": se})
         for v in domain.state_names:
-            row[f"one_step_mse_{v}_mean"] = mean_and_se([_nan(r["one_step"][v])
-                                                         for r in results_])[0]
+            row[f"one_step_mse_{v}_mean"] = error_mean_and_se([mse_value(r["one_step"][v])
+                                                               for r in results_])[0]
         em = np.array([_nan(r["em_iterations"]) for r in results_])
         converged_ = [r["em_converged"] for r in results_ if r["em_converged"] is not None]
         row.update(em_iterations_mean=mean_and_se(em)[0],
@@ -122,7 +126,7 @@ def model_error_table(experiment, results):
                                       if np.any(np.isfinite(em)) else math.nan),
                    em_converged_share=float(np.mean(converged_)) if converged_ else math.nan,
                    fit_seconds_mean=mean_and_se([r["fit_seconds"] for r in results_])[0])
-        mean, se = mean_and_se([reference(r) for r in results_])
+        mean, se = error_mean_and_se([reference(r) for r in results_])
         row.update(no_change_horizontal_mse_mean=mean, no_change_horizontal_mse_se=se,
                    sweep_wall_seconds=wall, machine=machine)
         rows.append(row)
@@ -131,6 +135,14 @@ def model_error_table(experiment, results):
 
 def _nan(value):
     return math.nan if value is None else float(value)
+
+
+def error_mean_and_se(errors):
+    """``mean_and_se`` of errors, where an infinite error (a rollout that diverged) makes the
+    mean infinite and the SE undefined instead of leaving the mean."""
+    if np.any(np.isinf(errors)):
+        return math.inf, math.nan
+    return mean_and_se(errors)
 
 
 def _widest_rows(rows):

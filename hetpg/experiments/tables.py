@@ -48,6 +48,14 @@ def finished(points, results):
     return [p for p in points if p.task.finished(p, sweeps.results_folder(results, p))]
 
 
+def left_out(points, results):
+    """[(point key, why)] of the points of `points` whose results folder exists but does not
+    hold them finished (a metrics.csv cut short, a model-error.json of another version), which
+    the tables therefore leave out."""
+    reasons = [(p.key, p.task.left_out(p, sweeps.results_folder(results, p))) for p in points]
+    return [(key, why) for key, why in reasons if why is not None]
+
+
 def provenance(results, points):
     """(wall seconds of the sessions that ran these points' experiment, the machines their runs
     ran on)."""

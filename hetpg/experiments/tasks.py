@@ -3,10 +3,14 @@ training run and a Sec. 3.2 model test, each run, judged finished and summarised
 
 import dataclasses
 import json
+import math
+import os
 
 import numpy as np
 
 from hetpg import checks, domains, runs, sweeps
+from hetpg.files import FileFormatError
+from hetpg.sweeps import schema
 from hetpg.experiments.model_test import horizontal, model_test
 from hetpg.gp import ESTIMATORS
 from hetpg.pg import MODELS, Config
@@ -59,8 +63,16 @@ class TrainTask:
     def finished(cls, point, folder):
         """True when `folder` (results) holds this run with at least U updates; SweepError when
         it holds a run of other settings."""
+        return cls.left_out(point, folder) is None and folder.is_dir()
+
+    @classmethod
+    def left_out(cls, point, folder):
+        """Why results folder `folder` does not hold this run finished (None when it does, or
+        when there is no folder); SweepError when it holds a run of other settings."""
+        if not folder.is_dir():
+            return None
         if not runs.is_run(folder):
-            return False
+            return f"no {runs.CONFIG}"
         config = cls.config(point.settings)
         try:
             written = runs.read_config(folder).resolved()
@@ -76,9 +88,13 @@ class TrainTask:
                 "it or choose another results directory")
         try:
             rows = len(runs.read_metrics(folder)["update"])
-        except runs.RunDirectoryError:
-            return False  # damaged: the run is redone (resumed) and the folder replaced
-        return rows >= config.updates + 1 and all((folder / f).is_file() for f in cls.FILES)
+        except runs.RunDirectoryError as error:
+            return str(error)  # damaged: the run is redone (resumed) and the folder replaced
+        if rows < config.updates + 1:
+            return (f"{runs.METRICS} holds {rows - 1} updates of the {config.updates} "
+                    "asked")
+        missing = [f for f in cls.FILES if not (folder / f).is_file()]
+        return f"no {missing[0]}" if missing else None
 
     @staticmethod
     def summary(folder):
@@ -94,6 +110,25 @@ _MODEL_TEST_CHECKS = dict(domain=lambda n, v: checks.choice(n, v, domains.NAMES)
                           horizon=checks.positive_int, tol=checks.positive_float,
                           max_iter=checks.positive_int, n_samples=checks.positive_int,
                           estimator=lambda n, v: checks.choice(n, v, ESTIMATORS))
+
+
+# model-error.json, as ModelErrorTask.run writes it. An error is a number >= 0, or null for an
+# infinite one (JSON has no inf; model_test._finite): read it through mse_value.
+MSE = schema.optional(schema.SECONDS, "a number >= 0 or null (infinite)")
+_ERRORS = ("rollout", "rollout_observed", "one_step", "no_change_rollout")
+RESULT = schema.record(
+    dict(format=schema.TEXT, version=schema.COUNT, settings=schema.record({}),
+         state_names=schema.list_of(schema.TEXT), n_train=schema.COUNT,
+         fit_seconds=schema.SECONDS, em_iterations=schema.optional(schema.COUNT),
+         em_converged=schema.optional(schema.BOOLEAN), rollout=schema.mapping(MSE),
+         rollout_observed=schema.mapping(MSE), one_step=schema.mapping(MSE)),
+    dict(em_iterations_per_output=schema.optional(schema.list_of(schema.COUNT)),
+         no_change_rollout=schema.mapping(MSE)))
+
+
+def mse_value(value):
+    """A model-error.json error as a float: null is an infinite error (not a missing one)."""
+    return math.inf if value is None else float(value)
 
 
 class ModelErrorTask:
@@ -128,36 +163,50 @@ class ModelErrorTask:
 
     @classmethod
     def read(cls, folder):
-        """The result dict of results folder `folder` (SweepError when damaged)."""
+        """The result dict of results folder `folder` (SweepError, one line naming the file and
+        the field, when it is not a model-test result of this version: ``RESULT``)."""
         path = folder / cls.FILE
         try:
-            result = json.loads(path.read_text())
-            if result.get("format") != cls.FORMAT or result.get("version") != cls.VERSION:
-                raise ValueError(f"format {result.get('format')!r} version "
-                                 f"{result.get('version')!r}")
+            result = schema.read(path, RESULT)
+            if result["format"] != cls.FORMAT or result["version"] != cls.VERSION:
+                raise FileFormatError(
+                    f"{path}: format {result['format']!r} version {result['version']!r} "
+                    f"(this hetpg reads {cls.FORMAT!r} version {cls.VERSION})")
+            names = result["state_names"]
+            for key in _ERRORS:
+                if key in result:
+                    schema.check(result[key], schema.mapping(MSE, names), f"{path}: {key}")
             return result
-        except (ValueError, OSError, AttributeError) as error:
-            raise sweeps.SweepError(f"{path}: not a model-test result ({error})") from error
+        except FileFormatError as error:
+            raise sweeps.SweepError(f"not a model-test result: {error}") from None
 
     @classmethod
     def finished(cls, point, folder):
-        if not (folder / cls.FILE).is_file():
-            return False
+        return cls.left_out(point, folder) is None and (folder / cls.FILE).is_file()
+
+    @classmethod
+    def left_out(cls, point, folder):
+        """Why results folder `folder` does not hold this test finished (None when it does, or
+        when there is no folder); SweepError when it holds a test of other settings."""
+        if not folder.is_dir():
+            return None
+        if not os.path.lexists(folder / cls.FILE):
+            return f"no {cls.FILE}"
         try:
             result = cls.read(folder)
-        except sweeps.SweepError:
-            return False  # damaged: redone
-        if result.get("settings") != point.settings:
+        except sweeps.SweepError as error:
+            return str(error)  # damaged: redone
+        if result["settings"] != point.settings:
             raise sweeps.SweepError(
-                f"{folder / cls.FILE}: settings {result.get('settings')} differ from the "
+                f"{folder / cls.FILE}: settings {result['settings']} differ from the "
                 f"sweep's {point.settings}: remove it or choose another results directory")
-        return True
+        return None
 
     @classmethod
     def summary(cls, folder):
         result = cls.read(folder)
         names = horizontal(domains.get(result["settings"]["domain"]))
-        mse = np.mean([result["rollout"][n] or np.inf for n in names])
+        mse = np.mean([mse_value(result["rollout"][n]) for n in names])
         em = result["em_iterations"]
         return (f"horizontal-position rollout MSE {mse:.3g}"
                 + ("" if em is None else f", {em} EM iterations"))
