@@ -11,9 +11,9 @@ observations, the action a ``spaces.Box`` of the task's action spec, and the epi
 *truncated* at the task's time limit. A step after the episode ended, or before the first reset,
 raises ``gymnasium.error.ResetNeeded`` (the error of Gymnasium's ``OrderEnforcing``): Gymnasium
 leaves that step undefined and dm_control would silently start a new episode; wrap the
-environment in ``gymnasium.wrappers.Autoreset`` for automatic resets. ``reset(seed=s)`` gives the task a fresh
-``RandomState(s)``, so it starts the episode that ``envs.load(..., task_kwargs={"random": s})``
-starts. ``gymnasium.make`` passes ``task_kwargs``, ``environment_kwargs``, ``render_mode`` and
+environment in ``gymnasium.wrappers.Autoreset`` for automatic resets. ``reset(seed=s)`` gives
+the task a fresh ``RandomState(s)``, so it starts the episode that ``envs.load(...,
+task_kwargs={"random": s})`` starts. ``gymnasium.make`` passes ``task_kwargs``, ``environment_kwargs``, ``render_mode`` and
 ``render_kwargs`` on to :func:`make`.
 
 ``import envs`` calls :func:`register` when Gymnasium is installed (Gymnasium 1.x has no
