@@ -129,7 +129,7 @@ def _limit(monkeypatch, limit):
 @pytest.mark.parametrize("name", MODELS)
 def test_a_fit_too_large_for_the_limit_is_refused_before_allocating(name, monkeypatch):
     X, Y = _data(np.random.default_rng(3), 400, m=2)
-    _limit(monkeypatch, 10 ** 6)
+    _limit(monkeypatch, 3 * 10 ** 6)
     tracemalloc.start()
     try:
         with pytest.raises(FitMemoryError) as raised:
@@ -143,13 +143,14 @@ def test_a_fit_too_large_for_the_limit_is_refused_before_allocating(name, monkey
     needed = _validation.fit_bytes(name, 400, 2, 10 if name != "GP" else 0)
     message = str(error)
     assert f"X has n=400 rows: an exact {name} fit of 2 output(s)" in message
-    assert f"{needed / 2 ** 20:.3g} MiB" in message and "977 KiB available (a test limit)" in message
+    assert f"{needed / 2 ** 20:.3g} MiB" in message
+    assert "2.86 MiB available (a test limit)" in message
     assert "subsample" in message and "sparse GP" in message
     # the subsample it names is the largest that fits
     n_max = int(message.split("at most ")[1].split()[0])
     samples = 10 if name != "GP" else 0
-    assert _validation.fit_bytes(name, n_max, 2, samples) <= 10 ** 6
-    assert _validation.fit_bytes(name, n_max + 1, 2, samples) > 10 ** 6
+    assert _validation.fit_bytes(name, n_max, 2, samples) <= 3 * 10 ** 6
+    assert _validation.fit_bytes(name, n_max + 1, 2, samples) > 3 * 10 ** 6
     _quiet_fit(MODELS[name](), X[:n_max], Y[:n_max])
 
 
@@ -185,14 +186,14 @@ def _measured_peak(fit):
 @pytest.mark.parametrize("name", MODELS)
 @pytest.mark.parametrize("m", [1, 3])
 def test_the_estimate_bounds_the_measured_peak_of_a_fit(name, m):
-    """fit_bytes against tracemalloc (numpy reports its buffers to it), cold and warm-started:
-    an upper bound, and not a loose one."""
+    """fit_bytes against tracemalloc (numpy reports its buffers to it), cold and warm-started
+    from either model: an upper bound, and not a loose one."""
     rng = np.random.default_rng(6)
     X, Y = _data(rng, 300, m=m)
     model = MODELS[name]
-    previous = _quiet_fit(model(), *_data(rng, 250, m=m))  # also imports what a fit needs
     samples = 0 if name == "GP" else model().n_samples
-    estimate = _validation.fit_bytes(name, 300, m, samples)
-    for init in (None, previous):
+    for init in (None, *(_quiet_fit(make(), *_data(rng, 250, m=m)) for make in MODELS.values())):
+        n_init = 250 if isinstance(init, HeteroscedasticGP) else 0
+        estimate = _validation.fit_bytes(name, 300, m, samples, n_init)
         peak = _measured_peak(lambda: _quiet_fit(model(), X, Y, init=init))
-        assert 0.55 * estimate < peak <= estimate, (init is None, peak / estimate)
+        assert 0.5 * estimate < peak <= estimate, (type(init).__name__, peak / estimate)

@@ -41,11 +41,17 @@ MAX_STANDARDISED_INPUT = 1e100
 
 _OPTIMIZERS = OPTIMIZERS + (None,)
 
-FIT_MATRICES = {"GP": (1, 3), "HeteroscedasticGP": (2, 6)}
+FIT_MATRICES = {"GP": (1, 3), "HeteroscedasticGP": (2, 5)}
 """{model: (a, b)}: a fit of m outputs holds at most a m + b float64 (n, n) matrices at once
 (the fitted factors, a per output, and one evidence evaluation's kernel, factor and inverse
-with their temporaries; for HeteroscedasticGP also a warm start's predictions); measured peaks:
-docs/notes/gp.md. HeteroscedasticGP adds its (m, n, n_samples) base draws."""
+with their temporaries); measured peaks: docs/notes/gp.md. HeteroscedasticGP adds its (m, n,
+n_samples) base draws, and a warm start from a HeteroscedasticGP of n_init rows its noise
+predicted at the new inputs: the init's L^-1 per output and a (n, n_init) cross-kernel and
+product."""
+
+FIT_OVERHEAD = 2 ** 20
+"""Bytes of a fit that do not grow as n^2 (optimiser state, (n,) and (n, d) arrays): they
+matter at small n only, where the check never refuses."""
 
 
 class FitMemoryError(MemoryError, ValueError):
@@ -270,32 +276,35 @@ def _format_bytes(size):
         size /= 1024
 
 
-def fit_bytes(model, n, m, n_samples=0):
+def fit_bytes(model, n, m, n_samples=0, n_init=0):
     """Bytes an exact fit of `model` ("GP" or "HeteroscedasticGP") on n rows and m outputs holds
-    at its peak (``FIT_MATRICES``), with n_samples base draws per row and output."""
+    at its peak (``FIT_MATRICES``), with n_samples base draws per row and output and a warm
+    start from a HeteroscedasticGP of n_init rows (0: none)."""
     per_output, shared = FIT_MATRICES[model]
-    return 8 * ((per_output * m + shared) * n * n + m * n * n_samples)
+    return FIT_OVERHEAD + 8 * ((per_output * m + shared) * n * n + m * n * n_samples
+                               + m * n_init * n_init + 2 * n * n_init)
 
 
-def check_fit_memory(model, n, m, n_samples=0):
-    """Raise FitMemoryError if an exact fit of n rows, m outputs needs more memory than
-    ``available_memory`` reports (no check where it reports none)."""
+def check_fit_memory(model, n, m, n_samples=0, n_init=0):
+    """Raise FitMemoryError if an exact fit of n rows, m outputs (see ``fit_bytes``) needs more
+    memory than ``available_memory`` reports (no check where it reports none)."""
     if _CHECKED.get():
         return
-    needed = fit_bytes(model, n, m, n_samples)
+    needed = fit_bytes(model, n, m, n_samples, n_init)
     limit, source = available_memory()
     if limit is None or needed <= limit:
         return
     per_output, shared = FIT_MATRICES[model]
     matrices = per_output * m + shared
-    # the largest n whose fit fits in the limit: 8 (matrices n^2 + m n_samples n) <= limit
-    b = m * n_samples
-    n_max = int((-b + np.sqrt(b * b + 4.0 * matrices * limit / 8)) / (2 * matrices))
+    # the largest n whose cold fit fits: 8 (matrices n^2 + m n_samples n) <= limit - overhead
+    b, room = m * n_samples, max(limit - FIT_OVERHEAD, 0) / 8
+    n_max = int((-b + np.sqrt(b * b + 4.0 * matrices * room)) / (2 * matrices))
     raise FitMemoryError(
         f"X has n={n} rows: an exact {model} fit of {m} output(s) needs about "
         f"{_format_bytes(needed)} ({matrices} float64 (n, n) matrices), more than the "
         f"{_format_bytes(limit)} available ({source}): fit a subsample of at most {n_max} "
-        f"rows, or use a sparse GP (inducing points) for data this large")
+        f"rows{' without init' if n_init else ''}, or use a sparse GP (inducing points) for "
+        f"data this large")
 
 
 def warn_duplicate_rows(X, Y, stacklevel):

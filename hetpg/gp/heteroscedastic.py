@@ -126,7 +126,7 @@ class HeteroscedasticGP(Standardised):
         init: None (start from a standard GP fit), or a fitted HeteroscedasticGP / GP whose
         hyperparameters (and noise function, evaluated at the new X) start the EM.
         """
-        self._set_data(X, Y, n_samples=self.n_samples)
+        self._set_data(X, Y, n_samples=self.n_samples, init=init)
         n, m = self._X.shape[0], self.n_outputs_
         rng = np.random.default_rng(self.seed)
         with _validation.data_checked():  # the standard GP that starts Alg. 1 sees these data

@@ -47,12 +47,16 @@ class Standardised:
     at).
     """
 
-    def _set_data(self, X, Y, n_samples=0):
+    def _set_data(self, X, Y, n_samples=0, init=None):
         """Validate and standardise the training data of a fit, refusing a fit too large for
-        the available memory (n_samples: base draws per row and output) and warning of rows
-        that repeat exactly, before anything of size n^2 is allocated."""
+        the available memory (n_samples: base draws per row and output; init: the fit's) and
+        warning of rows that repeat exactly, before anything of size n^2 is allocated."""
         X, Y, self._y_was_1d = _validation.as_training_data(X, Y)
-        _validation.check_fit_memory(self._STATE_CLASS, X.shape[0], Y.shape[1], n_samples)
+        # a HeteroscedasticGP init predicts its noise at X (a GP init gives numbers only)
+        noise_init = isinstance(init, Standardised) and not isinstance(init, GP)
+        n_init = getattr(init, "_X", np.empty((0, 0))).shape[0] if noise_init else 0
+        _validation.check_fit_memory(self._STATE_CLASS, X.shape[0], Y.shape[1], n_samples,
+                                     n_init)
         _validation.warn_duplicate_rows(X, Y, stacklevel=3)  # the caller of fit
         self._x_mean, self._x_std = standardiser(X)
         self._y_mean, self._y_std = standardiser(Y)
@@ -158,7 +162,7 @@ class GP(Standardised):
         hyperparameters start the optimiser (warm start), or an array (m, d + 2) or (d + 2,)
         in the ``hyperparameters_`` layout. Returns self.
         """
-        self._set_data(X, Y)
+        self._set_data(X, Y, init=init)
         theta0 = self._initial_hyperparameters(init)
         rng = np.random.default_rng(self.seed)
         theta = theta0.copy()
