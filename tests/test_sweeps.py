@@ -639,3 +639,30 @@ def test_commit_checks_git_can_commit_before_anything_runs(tmp_path, monkeypatch
         sweeps.run_sweep(points, repo / "results", repo / "runs", commit_runs=True,
                          progress=False)
     assert "results: probe/p0: slept" in _git(repo, "log", "--format=%s")
+
+
+def test_sigterm_to_the_driver_stops_the_runs_and_leaks_nothing(tmp_path):
+    results, work = tmp_path / "results", tmp_path / "runs"
+    args = [*QUICK, "--updates", "200", "--workers", "2", "--results", str(results),
+            "--work", str(work)]
+    driver = subprocess.Popen([sys.executable, "-c", DRIVER, *args], stdout=subprocess.PIPE,
+                              stderr=subprocess.PIPE, text=True, cwd=OUTSIDE)
+    deadline = time.time() + 240
+    try:
+        while not any((work / p.key / runs.TRANSITIONS / "update-0001.npz").is_file()
+                      for p in quick_points()):
+            assert driver.poll() is None and time.time() < deadline, driver.communicate()
+            time.sleep(0.02)
+        workers = _descendants(driver.pid)
+        driver.send_signal(signal.SIGTERM)
+        _, err = driver.communicate(timeout=60)
+    finally:
+        driver.kill()
+        driver.wait()
+    assert driver.returncode == 143 and "terminated; finished runs are kept" in err, err
+    assert "leaked" not in err and "Traceback" not in err, err
+    deadline = time.time() + 10
+    while _running(workers):
+        assert time.time() < deadline, f"workers {_running(workers)} outlived the driver"
+        time.sleep(0.1)
+    assert not (results / "fig2-point-quick" / sweeps.store.LOCK).exists()

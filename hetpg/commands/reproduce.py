@@ -13,8 +13,11 @@ node). Without a --domain, every domain of the figure.
 """
 
 import argparse
+import contextlib
 import pathlib
+import signal
 import sys
+import threading
 import warnings
 
 from hetpg import checks, cli, sweeps
@@ -104,6 +107,28 @@ def build_experiments(args):
     return built
 
 
+class _Terminated(BaseException):
+    """SIGTERM (a scheduler's stop, kill): the sweep stops as on an interrupt."""
+
+
+@contextlib.contextmanager
+def _terminate_as_interrupt():
+    """SIGTERM raises _Terminated in the block, so that the sweep stops its runs and the pool
+    closes its queues as on SIGINT (killed outright, the driver left the workers running and
+    the resource tracker reporting "leaked semaphore objects")."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def stop(signum, frame):
+        raise _Terminated()
+    previous = signal.signal(signal.SIGTERM, stop)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
 def _warning_line(prog):
     def show(message, category, filename, lineno, file=None, line=None):
         print(f"{prog}: warning: {message}", file=sys.stderr if file is None else file)
@@ -127,7 +152,7 @@ def main(argv=None):
         except sweeps.SweepError as error:
             p.error(f"argument --ray: {error}" if args.ray else str(error))
         try:
-            with warnings.catch_warnings():
+            with warnings.catch_warnings(), _terminate_as_interrupt():
                 warnings.simplefilter("always", sweeps.SweepWarning)
                 warnings.showwarning = _warning_line(p.prog)
                 report = sweeps.run_sweep(points, args.results, args.work, backend,
@@ -137,9 +162,11 @@ def main(argv=None):
         except (sweeps.SweepError, checks.SettingError) as error:
             backend.close()
             p.error(str(error))
-        except KeyboardInterrupt:
-            p.exit(130, f"{p.prog}: interrupted; finished runs are kept in {args.results} and "
-                        "the same command resumes the others\n")
+        except (KeyboardInterrupt, _Terminated) as stop:
+            p.exit(143 if isinstance(stop, _Terminated) else 130,
+                   f"{p.prog}: {'terminated' if isinstance(stop, _Terminated) else 'interrupted'}"
+                   f"; finished runs are kept in {args.results} and the same command resumes "
+                   "the others\n")
         for line in report.lines():
             print(line)
         failed = bool(report.failed)
