@@ -175,6 +175,11 @@ class Ray:
     process already joined (``ray.is_initialized()``) is used as it is and left running.
 
     workers: tasks in flight (default: the cluster's CPUs).
+
+    A driver killed by SIGKILL cannot stop its own instance: its tasks (``ray::run_point``)
+    exit within seconds as their raylet dies, but the node's ``ray::DashboardAgent`` and
+    ``ray::RuntimeEnvAgent`` stay about a minute, reporting the raylet's death to the GCS
+    that died with it before they exit (Ray's own exit path; no public setting shortens it).
     """
 
     def __init__(self, address=None, workers=None):
