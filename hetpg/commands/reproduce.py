@@ -6,10 +6,12 @@
 Runs go to <work>/<experiment>/<run>/ (checkpoints, transitions); each finished run's small
 files to <results>/<experiment>/<run>/, then <results>/<experiment>.csv and .png. <results> is
 results/ at the paper's scale and runs/results-quick/ (git-ignored) with --quick, unless
---results names another folder. The same command again skips finished runs and resumes the
-others. --commit commits each finished run's results folder to git as it finishes. --ray runs
-on a local Ray instance, --ray ADDRESS on a cluster (~ and $VARS in --work expand on each
-node). Without a --domain, every domain of the figure.
+--results names another folder (apart from --work's). The same command again skips finished
+runs and resumes the others; one command at a time sweeps an experiment. The tables name each
+run they leave out and why. --commit commits each finished run's results folder to git as it
+finishes (its files even where .gitignore ignores them). --ray runs on a local Ray instance,
+--ray ADDRESS on a cluster (~ and $VARS in --work expand on each node). Without a --domain,
+every domain of the figure.
 """
 
 import argparse
