@@ -29,8 +29,6 @@ import secrets
 import stat
 import zipfile
 
-import numpy as np
-
 __all__ = ["FileFormatError", "LinkError", "MAX_JSON_BYTES", "NpzArchive", "current_umask",
            "open_lock_file", "parse_json", "read_json", "refuse_links", "write_atomic",
            "write_csv", "write_json"]
@@ -264,6 +262,7 @@ class NpzArchive:
             raise
 
     def _header(self, f, name):
+        import numpy as np  # here, not at the top: the sweep engine imports this module only
         try:
             version = np.lib.format.read_magic(f)
             if version == (1, 0):
@@ -302,6 +301,7 @@ class NpzArchive:
 
     def read(self, name):
         """Member `name` as an array (native byte order); FileFormatError if it is damaged."""
+        import numpy as np
         try:
             with self._zip.open(self._members[name]) as f:
                 array = np.lib.format.read_array(f, allow_pickle=False)
