@@ -428,7 +428,8 @@ def _model_arrays(archive, config, shape, data_rows):
         values = arrays[key]
         if not np.all((values >= low - 1e-9) & (values <= high + 1e-9)):
             raise RunDirectoryError(f"{archive.path}: model:{key} lies outside the box a fit "
-                                    f"searches (hetpg.gp.box): {values.tolist()}")
+                                    f"searches (hetpg.gp.box; values from {values.min():.3g} "
+                                    f"to {values.max():.3g})")
     return arrays
 
 
