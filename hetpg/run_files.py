@@ -43,7 +43,7 @@ from hetpg.data import Transitions
 from hetpg.files import (FileFormatError, NpzArchive, parse_json, read_json, write_atomic,
                          write_csv, write_json)
 from hetpg.gp import box
-from hetpg.gp.state import _DATA_ARRAYS, LAYOUTS  # the keys and axes of every model state
+from hetpg.gp.state import DATA_ARRAYS, LAYOUTS  # the keys and axes of every model state
 from hetpg.pg import Config
 from hetpg.policy import policy_from_dict
 
@@ -402,7 +402,7 @@ def _model_arrays(archive, config, shape, data_rows):
     """The model arrays of the checkpoint checked against the model's layout: {key: array}."""
     name = "HeteroscedasticGP" if config.model == "het" else "GP"
     layout = LAYOUTS[name]
-    keys = [(k, s) for k, s, _ in _DATA_ARRAYS + layout.arrays]
+    keys = [(k, s) for k, s, _ in DATA_ARRAYS + layout.arrays]
     d = shape.n_state + shape.n_actions
     n = (range(2, shape.rows + 1) if not config.accumulate else data_rows)
     dims = {"n": n, "d": d, "m": shape.n_state, "d+1": d + 1, "d+2": d + 2}

@@ -58,7 +58,7 @@ import numpy as np
 from hetpg.gp import estimators
 from hetpg.gp._validation import carries
 
-__all__ = ["STATE_FORMAT", "STATE_VERSION", "from_state"]
+__all__ = ["DATA_ARRAYS", "LAYOUTS", "STATE_FORMAT", "STATE_VERSION", "from_state"]
 
 STATE_FORMAT = "hetpg.gp"
 """The ``format`` entry of every ``state()``."""
@@ -118,9 +118,10 @@ LAYOUTS = {
 """Per class (the state's ``class``), its keys (table in the module docstring)."""
 
 _HEADER = ("format", "version", "class")
-_DATA_ARRAYS = (("X", ("n", "d"), "finite"), ("Y", ("n", "m"), "finite"),
-                ("x_mean", ("d",), "finite"), ("x_std", ("d",), "positive"),
-                ("y_mean", ("m",), "finite"), ("y_std", ("m",), "positive"))
+DATA_ARRAYS = (("X", ("n", "d"), "finite"), ("Y", ("n", "m"), "finite"),
+               ("x_mean", ("d",), "finite"), ("x_std", ("d",), "positive"),
+               ("y_mean", ("m",), "finite"), ("y_std", ("m",), "positive"))
+"""The arrays every model state holds: (key, axes, bound), as ``LAYOUTS``' per-class ones."""
 _DATA_SCALARS = (("y_was_1d", "bool"),)
 _ARRAY_BOUNDS = {"positive": (0, "> 0"), "nonnegative": (0, ">= 0"), "count": (1, ">= 1")}
 _SETTING_TYPES = {"int": "an integer", "number": "a number", "seed": "an integer or None",
@@ -254,7 +255,7 @@ def from_state(state):
         raise ValueError(f"state must be a dict as returned by state(); got {type(state)}")
     name = _read_header(state)
     cls, layout = _CLASSES[name], LAYOUTS[name]
-    arrays = _DATA_ARRAYS + layout.arrays
+    arrays = DATA_ARRAYS + layout.arrays
     scalars = layout.settings + _DATA_SCALARS + layout.scalars
     keys = _HEADER + tuple(key for key, *_ in arrays) + tuple(key for key, _ in scalars)
     missing = [key for key in keys if key not in state]
