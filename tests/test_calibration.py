@@ -16,6 +16,10 @@ from hetpg.gp import GP, ConvergenceWarning, HeteroscedasticGP
 
 MCYCLE = pathlib.Path(__file__).parent / "data" / "mcycle.csv"
 
+# The motorcycle data hold one exact copy of a row (rounded accelerations): a real repeated
+# measurement, which the fit's DuplicateRowsWarning rightly reports; the splits keep it.
+pytestmark = pytest.mark.filterwarnings("ignore::hetpg.gp.DuplicateRowsWarning")
+
 # hetgpy 1.0.6, hetGP().mle(X, y) with its defaults (Gaussian kernel, automatic bounds);
 # predictive variance sd2 + nugs; measured 2026-12-14 on the splits below.
 HETGPY_MCYCLE = [4.2642, 4.3568, 4.2153, 4.4459, 4.5745, 4.6653, 4.4328, 4.466, 4.1552, 4.0836]

@@ -28,9 +28,9 @@ global state is changed (BLAS threads included).
 from hetpg.gp._validation import H_OPTIMIZE, SEARCHES
 from hetpg.gp.estimators import ESTIMATORS, LEVERAGE, PAPER, leverage_moments
 from hetpg.gp.heteroscedastic import ConvergenceWarning, HeteroscedasticGP
-from hetpg.gp.models import GP
+from hetpg.gp.models import GP, DuplicateRowsWarning, FitMemoryError
 from hetpg.gp.state import STATE_FORMAT, STATE_VERSION, from_state
 
-__all__ = ["ESTIMATORS", "GP", "H_OPTIMIZE", "LEVERAGE", "PAPER", "SEARCHES", "STATE_FORMAT",
+__all__ = ["ESTIMATORS", "GP", "H_OPTIMIZE", "DuplicateRowsWarning", "FitMemoryError", "LEVERAGE", "PAPER", "SEARCHES", "STATE_FORMAT",
            "STATE_VERSION", "ConvergenceWarning", "HeteroscedasticGP", "from_state",
            "leverage_moments"]
