@@ -574,19 +574,6 @@ SECTIONS = {"gp": bench_gp, "hetgp": bench_hetgp, "calibration": bench_calibrati
             "render": bench_render, "sweep": bench_sweep}
 
 
-def _cpu_model():
-    """The CPU's model name (/proc/cpuinfo), or the platform's processor string."""
-    try:
-        with open("/proc/cpuinfo") as cpuinfo:
-            for line in cpuinfo:
-                if line.startswith("model name"):
-                    return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    import platform
-    return platform.processor() or "unknown"
-
-
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--only", nargs="+", choices=sorted(SECTIONS), metavar="NAME",
@@ -601,7 +588,8 @@ def main(argv=None):
     if args.blas_threads is not None:
         from threadpoolctl import threadpool_limits
         limit = threadpool_limits(args.blas_threads, user_api="blas")
-    print(f"CPU: {_cpu_model()}")
+    from hetpg.sweeps import machine  # the CPU model, as every sweep record names it
+    print(f"machine: {machine()}")
     print(f"cores: {os.cpu_count()}, BLAS threads: "
           f"{args.blas_threads if args.blas_threads is not None else 'default'}")
     with limit:
