@@ -10,7 +10,13 @@ true environment from the paper's fixed start (the learning curve of Fig. 2).
 Steps (``parameter_step``, ``line_search``): "capped" is Eq. 5, beta_i grad, cut to length
 max_step_i when longer; "normalized" always steps max_step_i along grad / |grad|. Optionally a
 model line search keeps the best of step / 2^j, j < k, by model return (one more batched call).
-The schedule (fixed or Robbins-Monro) scales beta_i and max_step_i alike. Why usv needs the
+The schedule (fixed or Robbins-Monro) scales beta_i and max_step_i alike. "trust"
+(``trust_region_step``, opt-in, docs/notes/learner.md) steps a trust radius <= max_step_i
+along grad / |grad|, only where the model predicts an improvement at the new parameters (the
+best of k halvings, else no step); the radius grows when the next update's model prefers the
+new policy to the old one and shrinks when it does not, when no step is accepted and on
+garbage (a non-finite gradient or a model return beyond ABSURD_FACTOR times the update's own
+episode returns), which also keeps the policy and refits the next model cold. Why usv needs the
 normalized, line-searched, decaying step: its model gradients span orders of magnitude between
 updates and cross a ridge of the return, so a fixed beta stalls or zig-zags (measurements in
 docs/notes/learner.md).
@@ -38,7 +44,7 @@ from hetpg.rollout import MODES, check_mode, rollout_returns
 
 MODELS = ("het", "gp")
 SCHEDULES = ("fixed", "robbins-monro")
-STEP_RULES = ("capped", "normalized")
+STEP_RULES = ("capped", "normalized", "trust")
 LEARNER_ESTIMATOR = PAPER
 """The learner's E-step estimator (the model's own default is the calibrated "leverage"; the
 learner keeps Alg. 1's, which the README's learning results were measured with)."""
@@ -110,6 +116,71 @@ def line_search(evaluate, theta, step, k):
     return fractions[int(np.argmax(eta))] * step
 
 
+TRUST_GROW = 2.0
+TRUST_SHRINK = 0.5
+"""The trust region's radius grows by TRUST_GROW when the next model confirms the last step
+and shrinks by TRUST_SHRINK when it refutes it, when no tried length improves the model return
+and on garbage. Equal factors: the radius drifts down only where refutations outnumber
+confirmations (steps that overshoot an optimum); sqrt 2 (down where fewer than 2 of 3 steps
+are confirmed) stalled the point robot at N = 5, whose models confirm 55 % of steps far from
+the optimum (docs/notes/learner.md)."""
+TRUST_FLOOR = 1e-3
+"""The radius never falls below TRUST_FLOOR * max_step: a radius at rounding level would make
+the next model's verdict on the step a tie, which shrinks it for ever."""
+ABSURD_FACTOR = 10.0
+"""A model return further than ABSURD_FACTOR times the largest |true return| of the update's own
+training episodes from 0 is garbage (the model, not the policy, produced it)."""
+
+TrustStep = collections.namedtuple("TrustStep", "step radius accepted garbage confirmed")
+TrustStep.__doc__ = """What ``trust_region_step`` decided: the step (d,), the radius the next
+update starts from, and the metrics flags: accepted (1 a step was taken), garbage (1 the
+gradient or a model return was non-finite or absurd) and confirmed (1 the new model prefers the
+policy the last step made to the one before it, 0 it does not, -1 no last step)."""
+
+
+def trust_region_step(evaluate, theta, grad, eta, radius, max_radius, k, bound,
+                      confirmed=-1):
+    """The "trust" step rule: a step along grad / |grad| that the model must accept.
+
+    evaluate: (k, d) parameter vectors -> (k,) model returns, called at most once.
+    theta (d,), grad (d,); eta: the model returns already computed this update (theta, its
+    perturbations and the last policy; any non-finite or |eta| > bound is garbage); eta[0] is
+    theta's. radius: the trust radius before this update's verdict on the last step
+    (`confirmed`: 1 grows it by TRUST_GROW, 0 shrinks it by TRUST_SHRINK, -1 leaves it), capped
+    at max_radius and floored at TRUST_FLOOR * max_radius. Tried: radius / 2^j, j = 0..k-1
+    (k >= 1); the longest of the best is taken only if its model return beats eta[0] (the
+    radius is kept); else no step and the radius shrinks. Garbage or a zero gradient: no step
+    (garbage also shrinks the radius). Returns a TrustStep.
+    """
+    theta, grad = np.asarray(theta, np.float64), np.asarray(grad, np.float64)
+    eta = np.asarray(eta, np.float64)
+    if confirmed == 1:
+        radius *= TRUST_GROW
+    elif confirmed == 0:
+        radius *= TRUST_SHRINK
+    radius = min(max(radius, TRUST_FLOOR * max_radius), max_radius)
+    none = np.zeros_like(theta)
+    if not (np.all(np.isfinite(grad)) and np.all(np.isfinite(eta))
+            and np.all(np.abs(eta) <= bound)):
+        return TrustStep(none, radius * TRUST_SHRINK, 0, 1, confirmed)
+    length = float(np.linalg.norm(grad))
+    if length == 0.0:
+        return TrustStep(none, radius, 0, 0, confirmed)
+    lengths = radius * 0.5 ** np.arange(max(int(k), 1))
+    steps = lengths[:, None] * (grad / length)
+    tried = np.asarray(evaluate(theta + steps), np.float64)
+    tried = np.where(np.isfinite(tried) & (np.abs(tried) <= bound), tried, -np.inf)
+    best = int(np.argmax(tried))
+    if not tried[best] > eta[0]:
+        return TrustStep(none, radius * TRUST_SHRINK, 0, 0, confirmed)
+    return TrustStep(steps[best], radius, 1, 0, confirmed)
+
+
+def episode_returns(log):
+    """The true return of each episode of Transitions `log` (the environment's rewards)."""
+    return np.bincount(log.episode, weights=log.rewards)
+
+
 def _setting(default, check, help):
     """A Config field: its default, its check (hetpg.checks) and its one-line help."""
     return dataclasses.field(default=default, metadata={"check": check, "help": help})
@@ -144,11 +215,14 @@ class Config:
         "capped step, the length of every normalized step")
     step_rule: str = _setting(
         None, _one_of(STEP_RULES),
-        "capped: beta grad cut to max_step; normalized: steps of length max_step along grad")
+        "trust: steps along grad of a trust radius <= max_step that the model must accept, "
+        "the radius adapting to whether the next model confirms the last step "
+        "(docs/notes/learner.md); capped: Eq. 5, beta grad cut to max_step; normalized: steps "
+        "of length max_step along grad")
     line_search: int = _setting(
         None, checks.non_negative_int,
         "k > 0: also roll out the step halved up to k - 1 times through the model and keep the "
-        "best; 0: take the step")
+        "best; 0: take the step (trust: the lengths tried, at least 1)")
     schedule: str = _setting(None, _one_of(SCHEDULES),
                              "of beta and max_step: fixed, or rate / (1 + update / decay)")
     schedule_decay: float = _setting(None, checks.positive_float,
@@ -264,6 +338,22 @@ class Trainer:
         self.model = None
         self.data = Transitions.empty(self.domain.n_state, self.policy.n_actions)
         self.update = 0
+        self.radius = None  # the trust radius (step_rule "trust"); None: max_step at update 0
+        self.previous = None  # the policy's params before the last step taken, if the last
+        # update took one (step_rule "trust" asks the new model whether it was an improvement)
+        self.warm = True  # False after a garbage model: the next fit starts cold, not from it
+
+    def restore(self, params, model, data, update, rows, history):
+        """The state after update `update` of a run (its checkpoint's params, model and data,
+        its metrics rows and policy history), as ``step`` left it."""
+        self.policy = self.policy.with_params(params)
+        self.model, self.data, self.update = model, data, update
+        radius = rows[-1].get("trust_radius") if update > 0 else None
+        self.radius = None if radius is None or not np.isfinite(radius) else float(radius)
+        self.warm = not (update > 0 and rows[-1].get("step_garbage", 0) == 1)
+        self.previous = None
+        if update > 0 and len(history) >= 2 and np.any(history[-1] != history[-2]):
+            self.previous = np.asarray(history[-2], np.float64).copy()
 
     # -- pieces ------------------------------------------------------------------------------
 
@@ -285,8 +375,7 @@ class Trainer:
         """True return(s) of `policy` from the fixed start, and the transitions seen."""
         env = self.domain.make_env("fixed", seed, self.config.horizon)
         log = collect(env, self.domain, policy, episodes)
-        returns = np.bincount(log.episode, weights=log.rewards)
-        return float(returns.mean()), log
+        return float(episode_returns(log).mean()), log
 
     def goal_distances(self, log):
         """Mean over `log`'s episodes of the true distance to the goal at the end and at the
@@ -299,7 +388,8 @@ class Trainer:
         return float(np.mean(final)), float(np.mean(closest))
 
     def fit(self, data, seed):
-        """Het_Update (Alg. 1) warm-started from the last model, or a standard GP fit."""
+        """Het_Update (Alg. 1) warm-started from the last model, or a standard GP fit (also
+        warm-started); cold after an update whose model was garbage (``warm``)."""
         X, Y = data.inputs(), data.targets(self.config.target)
         if self.config.model == "het":
             model = HeteroscedasticGP(n_samples=self.config.n_samples, tol=self.config.tol,
@@ -311,7 +401,7 @@ class Trainer:
             model = GP(seed=seed)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", ConvergenceWarning)  # recorded in the metrics
-            return model.fit(X, Y, init=self.model)
+            return model.fit(X, Y, init=self.model if self.warm else None)
 
     def model_returns(self, model, params, seed):
         rng = np.random.default_rng(seed)
@@ -339,21 +429,41 @@ class Trainer:
         model = self.fit(data, model_seed)
         t2 = time.perf_counter()
         theta = self.policy.params
-        # One batched call: theta itself (the model return), then the 2d perturbations.
-        evaluate_all = {}
+        trust = cfg.step_rule == "trust"
+        previous = self.previous if trust else None
+        # One batched call: theta itself (the model return), the last policy (trust), then the
+        # 2d perturbations.
+        evaluated = {}
 
         def evaluate(batch):
-            eta = self.model_returns(model, np.vstack([theta[None], batch]), rollout_seed)
-            evaluate_all["model_return"] = float(eta[0])
-            return eta[1:]
+            head = [theta] if previous is None else [theta, previous]
+            eta = self.model_returns(model, np.vstack(head + [batch]), rollout_seed)
+            evaluated["head"] = eta[:len(head)]
+            evaluated["all"] = eta
+            return eta[len(head):]
 
         grad = central_difference_gradient(evaluate, theta, cfg.dtheta)
+        model_return = float(evaluated["head"][0])
         beta = learning_rate(cfg.beta, i, cfg.schedule, cfg.schedule_decay)
         max_step = learning_rate(cfg.max_step, i, cfg.schedule, cfg.schedule_decay)
-        step = parameter_step(grad, beta, max_step, cfg.step_rule)
-        if cfg.line_search:
-            step = line_search(lambda batch: self.model_returns(model, batch, rollout_seed),
-                               theta, step, cfg.line_search)
+        searched = lambda batch: self.model_returns(model, batch, rollout_seed)  # noqa: E731
+        if trust:
+            confirmed = -1 if previous is None else int(
+                evaluated["head"][0] > evaluated["head"][1])
+            decision = trust_region_step(
+                searched, theta, grad, evaluated["all"],
+                max_step if self.radius is None else self.radius, max_step, cfg.line_search,
+                ABSURD_FACTOR * np.abs(episode_returns(new)).max(), confirmed)
+            step = decision.step
+            self.radius, self.warm = decision.radius, not decision.garbage
+            trust_row = dict(trust_radius=decision.radius, step_accepted=decision.accepted,
+                             step_garbage=decision.garbage, step_confirmed=decision.confirmed)
+        else:
+            step = parameter_step(grad, beta, max_step, cfg.step_rule)
+            if cfg.line_search:
+                step = line_search(searched, theta, step, cfg.line_search)
+            trust_row = {}
+        self.previous = theta.copy() if np.any(step) else None
         t3 = time.perf_counter()
         self.policy = self.policy.with_params(theta + step)
         true_return, heldout = self.evaluate(self.policy, eval_seed, cfg.heldout_episodes)
@@ -365,7 +475,7 @@ class Trainer:
             true_return=true_return,
             final_distance=final_distance,
             closest_distance=closest_distance,
-            model_return=evaluate_all["model_return"],
+            model_return=model_return,
             grad_norm=float(np.linalg.norm(grad)),
             beta=beta,
             step_norm=float(np.linalg.norm(step)),
@@ -376,6 +486,7 @@ class Trainer:
             em_converged=int(bool(getattr(model, "converged_", True))),
             model_mse=float(errors.mean()),
             n_train=len(data),
+            **trust_row,
         )
         row.update({f"mse_{name}": float(e) for name, e in zip(self.domain.state_names, errors)})
         return row, new

@@ -230,9 +230,8 @@ class Run:
                     "would shrink it (a resumed run can only be extended)")
             config = dataclasses.replace(config, updates=updates)
             trainer = Trainer(config)
-            trainer.policy = trainer.policy.with_params(state["params"])
-            trainer.model, trainer.data = state["model"], state["data"]
-            trainer.update = state["update"]
+            trainer.restore(state["params"], state["model"], state["data"], state["update"],
+                            state["rows"], state["history"])
             run = cls(path, trainer, state["rows"], state["history"], lock)
             run._repair()
             write_config(path, config)

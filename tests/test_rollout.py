@@ -6,8 +6,9 @@ import pytest
 from envs import common
 from hetpg import domains
 from hetpg.gp import GP
+from hetpg import pg
 from hetpg.pg import (Config, central_difference_gradient, learning_rate, line_search,
-                      parameter_step)
+                      parameter_step, trust_region_step)
 from hetpg.policy import LinearPolicy
 from hetpg.rollout import rollout_returns, rollout_returns_loop
 
@@ -218,3 +219,99 @@ def test_line_search_keeps_the_best_halving_in_one_call():
     assert calls == [5]
     with pytest.raises(ValueError, match="line_search"):
         Config(domain="usv", line_search=-1).resolved()
+
+
+def _bowl(optimum):
+    """eta(theta) = -|theta - optimum|^2, batched: a model return with a known maximiser."""
+    return lambda batch: -np.sum((np.atleast_2d(batch) - optimum) ** 2, axis=1)
+
+
+def test_trust_step_takes_the_radius_along_the_gradient_when_the_model_improves():
+    optimum = np.array([1.0, 0.0])
+    eta = _bowl(optimum)
+    theta = np.zeros(2)
+    grad = 2.0 * (optimum - theta)
+    calls = []
+
+    def evaluate(batch):
+        calls.append(len(batch))
+        return eta(batch)
+
+    decision = trust_region_step(evaluate, theta, 1e6 * grad, eta(theta), 0.25, 0.5, 4, 10.0)
+    # the gradient's magnitude does not matter; the radius does; one batched call of k = 4
+    np.testing.assert_allclose(decision.step, [0.25, 0.0])
+    assert (decision.radius, decision.accepted, decision.garbage, decision.confirmed) == (
+        0.25, 1, 0, -1)
+    assert calls == [4]
+    # the next model's verdict on the last step: confirmed doubles the radius (capped at
+    # max_radius), refuted halves it
+    assert trust_region_step(evaluate, theta, grad, eta(theta), 0.2, 0.5, 4, 10.0,
+                             confirmed=1).radius == pytest.approx(0.4)
+    assert trust_region_step(evaluate, theta, grad, eta(theta), 0.45, 0.5, 4, 10.0,
+                             confirmed=1).radius == 0.5
+    refuted = trust_region_step(evaluate, theta, grad, eta(theta), 0.25, 0.5, 4, 10.0,
+                                confirmed=0)
+    np.testing.assert_allclose(refuted.step, [0.125, 0.0])
+    assert refuted.radius == 0.125
+
+
+def test_trust_step_is_refused_without_model_evidence_and_on_garbage():
+    optimum = np.array([1.0, 0.0])
+    eta = _bowl(optimum)
+    theta = np.array([0.9, 0.0])
+    # every tried length (2, 1, 0.5, 0.25) overshoots the optimum 0.1 away: no step, radius halved
+    decision = trust_region_step(eta, theta, np.array([1.0, 0.0]), eta(theta), 2.0, 2.0, 4,
+                                 10.0)
+    assert not np.any(decision.step) and (decision.accepted, decision.garbage) == (0, 0)
+    assert decision.radius == 1.0
+    # with enough halvings one of them (0.125) improves: taken, the radius kept
+    decision = trust_region_step(eta, theta, np.array([1.0, 0.0]), eta(theta), 2.0, 2.0, 5,
+                                 10.0)
+    np.testing.assert_allclose(decision.step, [0.125, 0.0])
+    assert decision.radius == 2.0
+
+    def never(batch):
+        raise AssertionError("garbage must not be rolled out")
+
+    # garbage: a non-finite gradient, a non-finite or absurd (|eta| > bound) model return
+    for grad, etas in ((np.array([np.nan, 0.0]), [-1.0]), (np.array([1.0, 0.0]), [-np.inf]),
+                       (np.array([1.0, 0.0]), [-1.0, -11.0])):
+        decision = trust_region_step(never, theta, grad, etas, 0.5, 1.0, 4, 10.0)
+        assert not np.any(decision.step)
+        assert (decision.accepted, decision.garbage, decision.radius) == (0, 1, 0.25)
+    # a zero gradient (a plateau) is not garbage: no step, the radius kept
+    decision = trust_region_step(never, theta, np.zeros(2), [-1.0], 0.5, 1.0, 4, 10.0)
+    assert (decision.accepted, decision.garbage, decision.radius) == (0, 0, 0.5)
+    # the radius never falls below TRUST_FLOOR of max_radius
+    assert trust_region_step(eta, theta, np.array([1.0, 0.0]), eta(theta), 1e-12, 1.0, 1,
+                             10.0).radius == pytest.approx(pg.TRUST_FLOOR)
+
+
+def test_trust_steps_converge_to_the_maximiser_and_shrink_near_it():
+    # Alg. 2 with the trust rule on a model that is the truth plus noise per update (a new
+    # "model" each update, as the learner sees): the policy must end near the analytic
+    # maximiser, and the radius must shrink there (the random walk of a fixed step does not).
+    rng = np.random.default_rng(0)
+    optimum = np.array([0.3, -0.2, 0.1])
+    theta, previous, radius, max_radius = np.zeros(3), None, 0.05, 0.05
+    radii = []
+    for _ in range(400):
+        tilt = 0.002 * rng.standard_normal(3)  # this update's model error: a random linear term
+
+        def model(batch, tilt=tilt):
+            batch = np.atleast_2d(batch)
+            return -np.sum((batch - optimum) ** 2, axis=1) + batch @ tilt
+
+        confirmed = -1 if previous is None else int(model(theta)[0] > model(previous)[0])
+        grad = central_difference_gradient(model, theta, 1e-4)
+        decision = trust_region_step(model, theta, grad, model(theta), radius, max_radius, 4,
+                                     1e3, confirmed)
+        previous = theta.copy() if np.any(decision.step) else None
+        theta, radius = theta + decision.step, decision.radius
+        radii.append(radius)
+    # the noisy models' maximisers scatter by |tilt| / 2 = 0.001 per coordinate around optimum
+    assert np.linalg.norm(theta - optimum) < 0.005
+    # far from it (|optimum| = 0.37, 7 radii) every step is confirmed and the radius stays at
+    # its cap; near it the steps overshoot, are refuted, and the radius falls to the noise scale
+    assert radii[:5] == [max_radius] * 5
+    assert np.median(radii[-100:]) < 0.1 * max_radius

@@ -461,3 +461,21 @@ def test_resume_refuses_a_folder_in_a_files_place_before_writing(tmp_path, refer
     code, stderr = _train_here(capsys, "--out", run, "--resume", "--updates", "3")
     assert code == 2 and f"{run / entry}: a " in stderr.strip().splitlines()[-1], stderr
     assert _files(run) == before
+
+
+def test_a_trust_rule_run_resumes_to_the_numbers_of_an_uninterrupted_one(tmp_path):
+    # The trust radius, the last step's start and the cold-refit flag are rebuilt from the
+    # checkpoint's rows and policy history (hetpg.pg.Trainer.restore), not kept in memory only.
+    # A max step of 1 makes update 1 step (a last step to judge after it), update 2 refute it
+    # and find a garbage model (a smaller radius, a cold refit after it).
+    trust = [*ARGS[:4], "--seed", "5", "--n-samples", "10", "--max-iter", "2",
+             "--step-rule", "trust", "--line-search", "3", "--max-step", "1"]
+    whole, parts = tmp_path / "whole", tmp_path / "parts"
+    assert train("--out", whole, *trust, "--updates", "4").returncode == 0
+    assert train("--out", parts, *trust, "--updates", "1").returncode == 0
+    for updates in (2, 4):
+        assert train("--out", parts, "--resume", "--updates", updates).returncode == 0
+    assert_same(whole, parts)
+    metrics = runs.read_metrics(whole)
+    assert metrics["step_accepted"][1] == 1 and metrics["step_confirmed"][2] == 0
+    assert metrics["step_garbage"][2] == 1 and metrics["trust_radius"][2] < 1
