@@ -446,7 +446,10 @@ class Trainer:
         model_return = float(evaluated["head"][0])
         beta = learning_rate(cfg.beta, i, cfg.schedule, cfg.schedule_decay)
         max_step = learning_rate(cfg.max_step, i, cfg.schedule, cfg.schedule_decay)
-        searched = lambda batch: self.model_returns(model, batch, rollout_seed)  # noqa: E731
+
+        def searched(batch):  # the step lengths tried, through the same model and normals
+            return self.model_returns(model, batch, rollout_seed)
+
         if trust:
             confirmed = -1 if previous is None else int(
                 evaluated["head"][0] > evaluated["head"][1])
