@@ -11,12 +11,12 @@ Steps (``parameter_step``, ``line_search``): "capped" is Eq. 5, beta_i grad, cut
 max_step_i when longer; "normalized" always steps max_step_i along grad / |grad|. Optionally a
 model line search keeps the best of step / 2^j, j < k, by model return (one more batched call).
 The schedule (fixed or Robbins-Monro) scales beta_i and max_step_i alike. "trust"
-(``trust_region_step``, opt-in, docs/notes/learner.md) steps a trust radius <= max_step_i
-along grad / |grad|, only where the model predicts an improvement at the new parameters (the
-best of k halvings, else no step); the radius grows when the next update's model prefers the
-new policy to the old one and shrinks when it does not, when no step is accepted and on
-garbage (a non-finite gradient or a model return beyond ABSURD_FACTOR times the update's own
-episode returns), which also keeps the policy and refits the next model cold. Why usv needs the
+(``trust_region_step``, docs/notes/learner.md) steps along grad / |grad| only where the model
+predicts an improvement at the new parameters (the best of the trust radius and its k - 1
+halvings, else no step); the radius (<= max_step_i) doubles after an accepted step and halves
+after a refused one and on garbage (a non-finite gradient or a model return beyond
+ABSURD_FACTOR times the update's own episode returns), which also keeps the policy and refits
+the next model cold. Why usv needs the
 normalized, line-searched, decaying step: its model gradients span orders of magnitude between
 updates and cross a ridge of the return, so a fixed beta stalls or zig-zags (measurements in
 docs/notes/learner.md).
@@ -118,62 +118,58 @@ def line_search(evaluate, theta, step, k):
 
 TRUST_GROW = 2.0
 TRUST_SHRINK = 0.5
-"""The trust region's radius grows by TRUST_GROW when the next model confirms the last step
-and shrinks by TRUST_SHRINK when it refutes it, when no tried length improves the model return
-and on garbage. Equal factors: the radius drifts down only where refutations outnumber
-confirmations (steps that overshoot an optimum); sqrt 2 (down where fewer than 2 of 3 steps
-are confirmed) stalled the point robot at N = 5, whose models confirm 55 % of steps far from
-the optimum (docs/notes/learner.md)."""
+"""The trust region's radius grows by TRUST_GROW after a step the model accepted (up to
+max_step_i) and shrinks by TRUST_SHRINK after a refused step and on garbage, so the steps
+shrink where the model sees no improvement at any tried length (near its optimum). An earlier
+version also asked the next update's model to confirm the last step; its models confirmed half
+the steps far from the optimum and the radius random-walked to its floor (point N = 5, docs/
+notes/learner.md)."""
 TRUST_FLOOR = 1e-3
-"""The radius never falls below TRUST_FLOOR * max_step: a radius at rounding level would make
-the next model's verdict on the step a tie, which shrinks it for ever."""
+"""The radius never falls below TRUST_FLOOR * max_step."""
 ABSURD_FACTOR = 10.0
 """A model return further than ABSURD_FACTOR times the largest |true return| of the update's own
 training episodes from 0 is garbage (the model, not the policy, produced it)."""
 
-TrustStep = collections.namedtuple("TrustStep", "step radius accepted garbage confirmed")
+TrustStep = collections.namedtuple("TrustStep", "step radius accepted garbage")
 TrustStep.__doc__ = """What ``trust_region_step`` decided: the step (d,), the radius the next
-update starts from, and the metrics flags: accepted (1 a step was taken), garbage (1 the
-gradient or a model return was non-finite or absurd) and confirmed (1 the new model prefers the
-policy the last step made to the one before it, 0 it does not, -1 no last step)."""
+update starts from, and the metrics flags: accepted (1 a step was taken) and garbage (1 the
+gradient or a model return was non-finite or absurd)."""
 
 
-def trust_region_step(evaluate, theta, grad, eta, radius, max_radius, k, bound,
-                      confirmed=-1):
+def trust_region_step(evaluate, theta, grad, eta, radius, max_radius, k, bound):
     """The "trust" step rule: a step along grad / |grad| that the model must accept.
 
     evaluate: (k, d) parameter vectors -> (k,) model returns, called at most once.
-    theta (d,), grad (d,); eta: the model returns already computed this update (theta, its
-    perturbations and the last policy; any non-finite or |eta| > bound is garbage); eta[0] is
-    theta's. radius: the trust radius before this update's verdict on the last step
-    (`confirmed`: 1 grows it by TRUST_GROW, 0 shrinks it by TRUST_SHRINK, -1 leaves it), capped
-    at max_radius and floored at TRUST_FLOOR * max_radius. Tried: radius / 2^j, j = 0..k-1
-    (k >= 1); the longest of the best is taken only if its model return beats eta[0] (the
-    radius is kept); else no step and the radius shrinks. Garbage or a zero gradient: no step
-    (garbage also shrinks the radius). Returns a TrustStep.
+    theta (d,), grad (d,); eta: the model returns already computed this update (theta and its
+    perturbations; any non-finite or |eta| > bound is garbage); eta[0] is theta's. radius: the
+    trust radius, kept (before and after) in [TRUST_FLOOR * max_radius, max_radius]. Tried:
+    radius / 2^j, j = 0..k-1 (k >= 1); the longest of the best is taken only if its model
+    return beats eta[0], and the next radius is TRUST_GROW times this one (at most max_radius);
+    else no step and the radius shrinks by TRUST_SHRINK. Garbage: no step, the radius shrinks.
+    A zero gradient: no step, the radius kept. Returns a TrustStep.
     """
     theta, grad = np.asarray(theta, np.float64), np.asarray(grad, np.float64)
     eta = np.asarray(eta, np.float64)
-    if confirmed == 1:
-        radius *= TRUST_GROW
-    elif confirmed == 0:
-        radius *= TRUST_SHRINK
-    radius = min(max(radius, TRUST_FLOOR * max_radius), max_radius)
+
+    def clamp(r):
+        return min(max(r, TRUST_FLOOR * max_radius), max_radius)
+
+    radius = clamp(radius)
     none = np.zeros_like(theta)
     if not (np.all(np.isfinite(grad)) and np.all(np.isfinite(eta))
             and np.all(np.abs(eta) <= bound)):
-        return TrustStep(none, radius * TRUST_SHRINK, 0, 1, confirmed)
+        return TrustStep(none, clamp(radius * TRUST_SHRINK), 0, 1)
     length = float(np.linalg.norm(grad))
     if length == 0.0:
-        return TrustStep(none, radius, 0, 0, confirmed)
+        return TrustStep(none, radius, 0, 0)
     lengths = radius * 0.5 ** np.arange(max(int(k), 1))
     steps = lengths[:, None] * (grad / length)
     tried = np.asarray(evaluate(theta + steps), np.float64)
     tried = np.where(np.isfinite(tried) & (np.abs(tried) <= bound), tried, -np.inf)
     best = int(np.argmax(tried))
     if not tried[best] > eta[0]:
-        return TrustStep(none, radius * TRUST_SHRINK, 0, 0, confirmed)
-    return TrustStep(steps[best], radius, 1, 0, confirmed)
+        return TrustStep(none, clamp(radius * TRUST_SHRINK), 0, 0)
+    return TrustStep(steps[best], clamp(radius * TRUST_GROW), 1, 0)
 
 
 def episode_returns(log):
@@ -215,10 +211,11 @@ class Config:
         "capped step, the length of every normalized step")
     step_rule: str = _setting(
         None, _one_of(STEP_RULES),
-        "trust: steps along grad of a trust radius <= max_step that the model must accept, "
-        "the radius adapting to whether the next model confirms the last step "
-        "(docs/notes/learner.md); capped: Eq. 5, beta grad cut to max_step; normalized: steps "
-        "of length max_step along grad")
+        "trust: a step along grad only where the model predicts an improvement (the best of "
+        "a trust radius <= max_step and its halvings), none on garbage; the radius doubles "
+        "after an accepted step and halves after a refused one (docs/notes/learner.md); "
+        "capped: Eq. 5, beta grad cut to max_step; normalized: steps of length max_step along "
+        "grad")
     line_search: int = _setting(
         None, checks.non_negative_int,
         "k > 0: also roll out the step halved up to k - 1 times through the model and keep the "
@@ -339,21 +336,16 @@ class Trainer:
         self.data = Transitions.empty(self.domain.n_state, self.policy.n_actions)
         self.update = 0
         self.radius = None  # the trust radius (step_rule "trust"); None: max_step at update 0
-        self.previous = None  # the policy's params before the last step taken, if the last
-        # update took one (step_rule "trust" asks the new model whether it was an improvement)
         self.warm = True  # False after a garbage model: the next fit starts cold, not from it
 
-    def restore(self, params, model, data, update, rows, history):
+    def restore(self, params, model, data, update, rows):
         """The state after update `update` of a run (its checkpoint's params, model and data,
-        its metrics rows and policy history), as ``step`` left it."""
+        and its metrics rows), as ``step`` left it."""
         self.policy = self.policy.with_params(params)
         self.model, self.data, self.update = model, data, update
         radius = rows[-1].get("trust_radius") if update > 0 else None
         self.radius = None if radius is None or not np.isfinite(radius) else float(radius)
         self.warm = not (update > 0 and rows[-1].get("step_garbage", 0) == 1)
-        self.previous = None
-        if update > 0 and len(history) >= 2 and np.any(history[-1] != history[-2]):
-            self.previous = np.asarray(history[-2], np.float64).copy()
 
     # -- pieces ------------------------------------------------------------------------------
 
@@ -429,44 +421,36 @@ class Trainer:
         model = self.fit(data, model_seed)
         t2 = time.perf_counter()
         theta = self.policy.params
-        trust = cfg.step_rule == "trust"
-        previous = self.previous if trust else None
-        # One batched call: theta itself (the model return), the last policy (trust), then the
-        # 2d perturbations.
+        # One batched call: theta itself (the model return), then the 2d perturbations.
         evaluated = {}
 
         def evaluate(batch):
-            head = [theta] if previous is None else [theta, previous]
-            eta = self.model_returns(model, np.vstack(head + [batch]), rollout_seed)
-            evaluated["head"] = eta[:len(head)]
+            eta = self.model_returns(model, np.vstack([theta, batch]), rollout_seed)
             evaluated["all"] = eta
-            return eta[len(head):]
+            return eta[1:]
 
         grad = central_difference_gradient(evaluate, theta, cfg.dtheta)
-        model_return = float(evaluated["head"][0])
+        model_return = float(evaluated["all"][0])
         beta = learning_rate(cfg.beta, i, cfg.schedule, cfg.schedule_decay)
         max_step = learning_rate(cfg.max_step, i, cfg.schedule, cfg.schedule_decay)
 
         def searched(batch):  # the step lengths tried, through the same model and normals
             return self.model_returns(model, batch, rollout_seed)
 
-        if trust:
-            confirmed = -1 if previous is None else int(
-                evaluated["head"][0] > evaluated["head"][1])
+        if cfg.step_rule == "trust":
             decision = trust_region_step(
                 searched, theta, grad, evaluated["all"],
                 max_step if self.radius is None else self.radius, max_step, cfg.line_search,
-                ABSURD_FACTOR * np.abs(episode_returns(new)).max(), confirmed)
+                ABSURD_FACTOR * np.abs(episode_returns(new)).max())
             step = decision.step
             self.radius, self.warm = decision.radius, not decision.garbage
             trust_row = dict(trust_radius=decision.radius, step_accepted=decision.accepted,
-                             step_garbage=decision.garbage, step_confirmed=decision.confirmed)
+                             step_garbage=decision.garbage)
         else:
             step = parameter_step(grad, beta, max_step, cfg.step_rule)
             if cfg.line_search:
                 step = line_search(searched, theta, step, cfg.line_search)
             trust_row = {}
-        self.previous = theta.copy() if np.any(step) else None
         t3 = time.perf_counter()
         self.policy = self.policy.with_params(theta + step)
         true_return, heldout = self.evaluate(self.policy, eval_seed, cfg.heldout_episodes)

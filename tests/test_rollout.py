@@ -238,21 +238,16 @@ def test_trust_step_takes_the_radius_along_the_gradient_when_the_model_improves(
         return eta(batch)
 
     decision = trust_region_step(evaluate, theta, 1e6 * grad, eta(theta), 0.25, 0.5, 4, 10.0)
-    # the gradient's magnitude does not matter; the radius does; one batched call of k = 4
+    # the gradient's magnitude does not matter; the radius does; one batched call of k = 4;
+    # an accepted step doubles the radius for the next update, up to max_radius
     np.testing.assert_allclose(decision.step, [0.25, 0.0])
-    assert (decision.radius, decision.accepted, decision.garbage, decision.confirmed) == (
-        0.25, 1, 0, -1)
+    assert (decision.radius, decision.accepted, decision.garbage) == (0.5, 1, 0)
     assert calls == [4]
-    # the next model's verdict on the last step: confirmed doubles the radius (capped at
-    # max_radius), refuted halves it
-    assert trust_region_step(evaluate, theta, grad, eta(theta), 0.2, 0.5, 4, 10.0,
-                             confirmed=1).radius == pytest.approx(0.4)
-    assert trust_region_step(evaluate, theta, grad, eta(theta), 0.45, 0.5, 4, 10.0,
-                             confirmed=1).radius == 0.5
-    refuted = trust_region_step(evaluate, theta, grad, eta(theta), 0.25, 0.5, 4, 10.0,
-                                confirmed=0)
-    np.testing.assert_allclose(refuted.step, [0.125, 0.0])
-    assert refuted.radius == 0.125
+    assert trust_region_step(evaluate, theta, grad, eta(theta), 0.2, 0.5, 4,
+                             10.0).radius == pytest.approx(0.4)
+    # a radius above max_radius (a decaying schedule lowered it) is cut to it first
+    np.testing.assert_allclose(
+        trust_region_step(evaluate, theta, grad, eta(theta), 2.0, 0.5, 4, 10.0).step, [0.5, 0])
 
 
 def test_trust_step_is_refused_without_model_evidence_and_on_garbage():
@@ -264,8 +259,12 @@ def test_trust_step_is_refused_without_model_evidence_and_on_garbage():
                                  10.0)
     assert not np.any(decision.step) and (decision.accepted, decision.garbage) == (0, 0)
     assert decision.radius == 1.0
-    # with enough halvings one of them (0.125) improves: taken, the radius kept
+    # with enough halvings one of them (0.125) improves: taken, the radius doubled (capped)
     decision = trust_region_step(eta, theta, np.array([1.0, 0.0]), eta(theta), 2.0, 2.0, 5,
+                                 10.0)
+    np.testing.assert_allclose(decision.step, [0.125, 0.0])
+    assert decision.radius == 2.0
+    decision = trust_region_step(eta, theta, np.array([1.0, 0.0]), eta(theta), 1.0, 2.0, 4,
                                  10.0)
     np.testing.assert_allclose(decision.step, [0.125, 0.0])
     assert decision.radius == 2.0
@@ -282,19 +281,21 @@ def test_trust_step_is_refused_without_model_evidence_and_on_garbage():
     # a zero gradient (a plateau) is not garbage: no step, the radius kept
     decision = trust_region_step(never, theta, np.zeros(2), [-1.0], 0.5, 1.0, 4, 10.0)
     assert (decision.accepted, decision.garbage, decision.radius) == (0, 0, 0.5)
-    # the radius never falls below TRUST_FLOOR of max_radius
-    assert trust_region_step(eta, theta, np.array([1.0, 0.0]), eta(theta), 1e-12, 1.0, 1,
-                             10.0).radius == pytest.approx(pg.TRUST_FLOOR)
+    # the radius never falls below TRUST_FLOOR of max_radius: tried at the floor, refused (a
+    # step away from the optimum), it stays there
+    decision = trust_region_step(eta, theta, np.array([-1.0, 0.0]), eta(theta), 1e-12, 1.0, 1,
+                                 10.0)
+    assert decision.accepted == 0 and decision.radius == pytest.approx(pg.TRUST_FLOOR)
 
 
 def test_trust_steps_converge_to_the_maximiser_and_shrink_near_it():
     # Alg. 2 with the trust rule on a model that is the truth plus noise per update (a new
     # "model" each update, as the learner sees): the policy must end near the analytic
-    # maximiser, and the radius must shrink there (the random walk of a fixed step does not).
+    # maximiser, and the steps must shrink there (the random walk of a fixed step does not).
     rng = np.random.default_rng(0)
     optimum = np.array([0.3, -0.2, 0.1])
-    theta, previous, radius, max_radius = np.zeros(3), None, 0.05, 0.05
-    radii = []
+    theta, radius, max_radius = np.zeros(3), 0.05, 0.05
+    radii, lengths = [], []
     for _ in range(400):
         tilt = 0.002 * rng.standard_normal(3)  # this update's model error: a random linear term
 
@@ -302,16 +303,16 @@ def test_trust_steps_converge_to_the_maximiser_and_shrink_near_it():
             batch = np.atleast_2d(batch)
             return -np.sum((batch - optimum) ** 2, axis=1) + batch @ tilt
 
-        confirmed = -1 if previous is None else int(model(theta)[0] > model(previous)[0])
         grad = central_difference_gradient(model, theta, 1e-4)
         decision = trust_region_step(model, theta, grad, model(theta), radius, max_radius, 4,
-                                     1e3, confirmed)
-        previous = theta.copy() if np.any(decision.step) else None
+                                     1e3)
         theta, radius = theta + decision.step, decision.radius
         radii.append(radius)
+        lengths.append(np.linalg.norm(decision.step))
     # the noisy models' maximisers scatter by |tilt| / 2 = 0.001 per coordinate around optimum
     assert np.linalg.norm(theta - optimum) < 0.005
-    # far from it (|optimum| = 0.37, 7 radii) every step is confirmed and the radius stays at
-    # its cap; near it the steps overshoot, are refuted, and the radius falls to the noise scale
-    assert radii[:5] == [max_radius] * 5
-    assert np.median(radii[-100:]) < 0.1 * max_radius
+    # far from it (|optimum| = 0.37, 7 radii) every step is accepted at the full radius; near
+    # it the longer lengths overshoot: the steps fall to the noise scale (a fixed normalized
+    # step would keep 0.05 and end up to 0.05 away)
+    assert radii[:5] == [max_radius] * 5 and lengths[:5] == pytest.approx([max_radius] * 5)
+    assert np.median(lengths[-100:]) < 0.1 * max_radius

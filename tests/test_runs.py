@@ -464,10 +464,9 @@ def test_resume_refuses_a_folder_in_a_files_place_before_writing(tmp_path, refer
 
 
 def test_a_trust_rule_run_resumes_to_the_numbers_of_an_uninterrupted_one(tmp_path):
-    # The trust radius, the last step's start and the cold-refit flag are rebuilt from the
-    # checkpoint's rows and policy history (hetpg.pg.Trainer.restore), not kept in memory only.
-    # A max step of 1 makes update 1 step (a last step to judge after it), update 2 refute it
-    # and find a garbage model (a smaller radius, a cold refit after it).
+    # The trust radius and the cold-refit flag are rebuilt from the checkpoint's rows
+    # (hetpg.pg.Trainer.restore), not kept in memory only. A max step of 1 makes update 1 step
+    # and update 2 find a garbage model (a smaller radius, a cold refit after it).
     trust = [*ARGS[:4], "--seed", "5", "--n-samples", "10", "--max-iter", "2",
              "--step-rule", "trust", "--line-search", "3", "--max-step", "1"]
     whole, parts = tmp_path / "whole", tmp_path / "parts"
@@ -477,5 +476,5 @@ def test_a_trust_rule_run_resumes_to_the_numbers_of_an_uninterrupted_one(tmp_pat
         assert train("--out", parts, "--resume", "--updates", updates).returncode == 0
     assert_same(whole, parts)
     metrics = runs.read_metrics(whole)
-    assert metrics["step_accepted"][1] == 1 and metrics["step_confirmed"][2] == 0
-    assert metrics["step_garbage"][2] == 1 and metrics["trust_radius"][2] < 1
+    assert metrics["step_accepted"][1] == 1 and metrics["step_garbage"][2] == 1
+    assert metrics["trust_radius"][2] < metrics["trust_radius"][1]
