@@ -15,13 +15,17 @@ import numpy as np
 import pytest
 
 from hetpg import domains, sweeps
+from hetpg.data import episode
 from hetpg.commands import reproduce
 from hetpg.experiments import registry
 from hetpg.experiments.base import Scale, grid, points_of
 from hetpg.experiments.model_test import (model_test, no_change_errors, random_policy_data,
                                           trajectory_errors)
 from hetpg.experiments.tasks import ModelErrorTask, TrainTask
-from hetpg.experiments.training import TrainingFigure, trial_checkpoints
+from hetpg.experiments.reference import reference_controller, reference_return
+from hetpg.experiments.training import (TrainingFigure, goal_distance_column, last_evaluations,
+                                        success_median, success_return, trial_checkpoints,
+                                        updates_to_median, within_share)
 from hetpg.pg import Config
 from hetpg.runs import write_config, write_metrics, write_policy, write_policy_history
 
@@ -255,9 +259,67 @@ def test_the_fig2_table_of_hand_made_runs(tmp_path):
             in text)
     assert "| gp | 5 | 1 | -900 | -700 | -700 | 50.0 | 0 / 1 | - | 0 / 1 | 8 |" in text
     assert "true return after 0 / 1 / 2 / 3 / 4 |" in text
-    assert "| het | 5 | 2 | -900 / -700 / -500 / -400 / -300 | 20.0 | 2 | no | 8 |" in text
-    (results / "fig2-usv-trials.csv").unlink()  # without the per-run CSV: the table alone
-    assert experiment.kind.markdown(experiment, results) == text.split("\n\n")[0]
+    # success (usv: the closest approach) over the last 20 evaluations, here updates 1-4:
+    # trial 0 40, 8, 9, 5 (median 8.5, 3 of 4 within), trial 1 40, 30, 6, 7 (median 18.5, 2 of
+    # 4), trial 2 40, 9, 30, 20 (median 25, 1 of 4); every final return is far above the
+    # heading controller's -9000 or so
+    assert [(r["last_median_distance"], r["last_within_share"], r["success_median"],
+             r["success_within"], r["success_return"]) for r in trials] == [
+        ("8.5", "0.75", "1", "0", "1"), ("18.5", "0.5", "0", "0", "1"),
+        ("25", "0.25", "0", "0", "1"), ("50", "0", "0", "0", "1")]
+    assert [r["updates_to_median"] for r in trials] == [""] * 4  # U = 4 < the 10-update window
+    assert float(het_row["success_median_share"]) == pytest.approx(1 / 3)
+    assert float(het_row["last_within_share_mean"]) == pytest.approx(0.5)
+    assert float(het_row["success_within_share"]) == 0.0
+    assert het_row["success_distance"] == "closest_distance"
+    assert -9600 < float(het_row["reference_return"]) < -9000
+    assert ("| het | 5 | 2 | -900 / -700 / -500 / -400 / -300 | 20.0 | 2 | no | 25.0 | 25 % | "
+            "no / no / yes | - | 8 |") in text
+    assert "| het | 5 | 3 | 1 / 3 | 0 / 3 | 3 / 3 | - (-; 0 / 3) |" in text
+    assert "(a) median closest approach of the last 20 evaluations within 10 m" in text
+    (results / "fig2-usv-trials.csv").unlink()  # without the per-run CSV: the tables alone
+    assert experiment.kind.markdown(experiment, results) == "\n\n".join(text.split("\n\n")[:2])
+
+
+def test_the_success_rules_on_hand_made_distances():
+    # U = 30: the last 20 evaluations are updates 11-30; update 0 never counts
+    distances = np.full(31, 50.0)
+    distances[11:21] = 5.0  # 10 of the 20 within 10 m, the other 10 at 50 m: median 27.5
+    assert last_evaluations(distances, 30).tolist() == distances[11:].tolist()
+    assert not success_median(distances, 30) and within_share(distances, 30) == 0.5
+    distances[21] = 10.0  # 11 of 20, the boundary counts as within: median 10
+    assert success_median(distances, 30) and within_share(distances, 30) == 0.55
+    distances[22:30] = 1.0  # 19 of 20 (rule (b) asks 18)
+    assert within_share(distances, 30) == 0.95
+    # the table's U cuts the run: U = 20 reads updates 1-20 (10 at 50 m, 10 at 5 m: median
+    # 27.5), U = 21 updates 2-21 (9 at 50 m: median 7.5)
+    assert not success_median(distances, 20) and success_median(distances, 21)
+    assert last_evaluations(distances, 4).tolist() == [50.0] * 4  # U < 20: updates 1..U
+    # the running 10-update median: updates 11-20 at 5 m; the window ending at u holds
+    # u - 10 of them, a majority (median <= 10) from u = 16 on
+    assert updates_to_median(distances, 30) == 16
+    assert updates_to_median(np.full(31, 50.0), 30) is None
+    assert updates_to_median(np.zeros(31), 30) == 10  # the first full window: updates 1-10
+    # rule (c): at least the controller's return less 5 % of its magnitude; beating it counts
+    assert success_return(-1050.0, -1000.0) and not success_return(-1050.1, -1000.0)
+    assert success_return(-500.0, -1000.0) and success_return(-1.0, None) is None
+    assert [goal_distance_column(d) for d in ("point", "usv", "auv")] == [
+        "final_distance", "closest_distance", "final_distance"]
+
+
+def test_the_hand_made_controllers_reach_the_goal():
+    for name in ("point", "usv"):
+        domain = domains.get(name)
+        env = domain.make_env("fixed", 0)
+        positions = [env.physics.state()[list(domain.position_index)]
+                     for _ in episode(env, domain, reference_controller(name))]
+        distance = np.linalg.norm(np.array(positions) - domain.goal, axis=1)
+        # the point robot stops at the goal; the USV, which cannot stop, passes close to it
+        assert (distance[-1] if name == "point" else distance.min()) < 5.0
+    # the yardstick is a true return, far above the initial policies' -6300 and -18000
+    assert -2000 < reference_return("point") < -1700
+    assert -9500 < reference_return("usv") < -9000
+    assert reference_controller("auv") is None and reference_return("auv") is None
 
 
 def test_a_sweep_of_part_of_a_grid_tabulates_every_finished_run(tmp_path, capsys):

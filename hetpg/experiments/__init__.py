@@ -17,7 +17,9 @@ the paper-scale ones. The rooms:
     registry.py     the paper's kinds (FIG2, FIG3A, FIG3B, FIG4 and their scales): KINDS, get
     base.py         Scale, Experiment, the Kind skeleton (build, covering, summarise,
                     markdown), the model x N x trial grid and its run names
-    training.py     TrainingFigure (fig2, fig3b): learning curves, the goal region, the tables
+    training.py     TrainingFigure (fig2, fig3b): learning curves, the goal region, the
+                    success rules, the tables
+    reference.py    the hand-made controllers the return rule compares with, and their return
     model_error.py  ModelErrorFigure (fig3a): model error against N, its table and figure
     paths.py        PathsFigure (fig4): one run's policies as paths
     model_test.py   the Sec. 3.2 model test itself (random-policy data, rollout errors,

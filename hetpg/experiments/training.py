@@ -17,6 +17,16 @@ next state, mean over updates and trials), ``em_iterations_mean``, ``run_seconds
 time of the driver sessions that ran the experiment's runs: shared with the experiments run
 alongside) and ``machine`` (where the runs ran). The per-run table (<experiment>-trials.csv):
 ``trials_table``.
+
+Success, three ways (columns ``success_*``; the goal distance is the evaluation's final distance,
+or its closest approach on a robot that cannot stop, ``CANNOT_STOP``: ``goal_distance_column``):
+(a) ``success_median``: the median goal distance of the last ``SUCCESS_WINDOW`` = 20 evaluations
+(updates U - 19..U) is within GOAL_RADIUS; (b) ``success_within``: at least
+``WITHIN_THRESHOLD`` = 90 % of those 20 (18) are; (c) ``success_return``: the final true return
+is at least the hand-made controller's (``hetpg.experiments.reference``) less
+``RETURN_TOLERANCE`` = 5 % of its magnitude (blank where the domain has none). And
+``updates_to_median``: the first update u >= ``MEDIAN_WINDOW`` = 10 at which the median goal
+distance of the evaluations of updates u - 9..u is within GOAL_RADIUS.
 """
 
 import math
@@ -25,12 +35,18 @@ import numpy as np
 
 from hetpg import domains, plot, runs, sweeps
 from hetpg.experiments.base import GridKind
+from hetpg.experiments.reference import reference_return
 from hetpg.experiments.tables import (count_of, finished, markdown_table, mean_and_se,
                                       mean_se, number, provenance, read_table)
 from hetpg.experiments.tasks import TrainTask
 from hetpg.pg import MODELS
 
 GOAL_RADIUS = 10.0  # [m]
+CANNOT_STOP = ("usv",)  # robots that pass the goal: judged by the closest approach
+SUCCESS_WINDOW = 20  # the last evaluations rules (a) and (b) read
+WITHIN_THRESHOLD = 0.9  # rule (b): the share of them within GOAL_RADIUS; half would be rule (a)
+RETURN_TOLERANCE = 0.05  # rule (c): of the hand-made controller's |return|
+MEDIAN_WINDOW = 10  # the updates-until rule's running median
 
 
 class TrainingFigure(GridKind):
@@ -66,7 +82,7 @@ class TrainingFigure(GridKind):
     def markdown_rows(self, experiment, rows, results):
         """The per-(model, N) table, then the per-run one when its CSV is there."""
         trials = results / f"{experiment.name}-trials.csv"
-        return _train_markdown(rows) + (
+        return _train_markdown(rows) + "\n\n" + _success_markdown(rows) + (
             "\n\n" + _trials_markdown(read_table(trials)) if trials.is_file() else "")
 
 
@@ -81,6 +97,61 @@ def converged(closest, updates, radius=GOAL_RADIUS):
     """In the goal region at each of the last max(1, ceil(U / 10)) updates."""
     last = max(1, math.ceil(updates / 10))
     return bool(np.all(np.asarray(closest)[-last:] <= radius))
+
+
+def goal_distance_column(domain_name):
+    """The metrics.csv column the success rules read: the closest approach for a robot that
+    cannot stop, else the final distance of the evaluation episode."""
+    return "closest_distance" if domain_name in CANNOT_STOP else "final_distance"
+
+
+def last_evaluations(values, updates, window=SUCCESS_WINDOW):
+    """The values of the last `window` evaluations after updates (updates U - window + 1..U;
+    1..U when U < window): the initial policy's is never one."""
+    values = np.asarray(values, dtype=np.float64)[:updates + 1]
+    return values[max(1, updates - window + 1):]
+
+
+def success_median(distances, updates, radius=GOAL_RADIUS, window=SUCCESS_WINDOW):
+    """Rule (a): the median of the last `window` goal distances is within `radius`."""
+    return bool(np.median(last_evaluations(distances, updates, window)) <= radius)
+
+
+def within_share(distances, updates, radius=GOAL_RADIUS, window=SUCCESS_WINDOW):
+    """The share of the last `window` goal distances within `radius` (rule (b) reads it)."""
+    return float(np.mean(last_evaluations(distances, updates, window) <= radius))
+
+
+def success_return(final_return, reference, tolerance=RETURN_TOLERANCE):
+    """Rule (c): `final_return` is at least `reference` less `tolerance` of its magnitude (a
+    trial that beats the controller succeeds); None without a reference."""
+    if reference is None:
+        return None
+    return bool(final_return >= reference - tolerance * abs(reference))
+
+
+def updates_to_median(distances, updates, radius=GOAL_RADIUS, window=MEDIAN_WINDOW):
+    """The first update u >= `window` whose evaluations of updates u - window + 1..u have a
+    median goal distance within `radius`, or None."""
+    distances = np.asarray(distances, dtype=np.float64)[:updates + 1]
+    for u in range(window, len(distances)):
+        if np.median(distances[u - window + 1:u + 1]) <= radius:
+            return u
+    return None
+
+
+def _success(metrics, domain_name, updates):
+    """The success columns of one trial (``trials_table``)."""
+    distances = metrics[goal_distance_column(domain_name)]
+    by_return = success_return(float(metrics["true_return"][updates]),
+                               reference_return(domain_name))
+    to_median = updates_to_median(distances, updates)
+    return dict(last_median_distance=float(np.median(last_evaluations(distances, updates))),
+                last_within_share=within_share(distances, updates),
+                success_median=int(success_median(distances, updates)),
+                success_within=int(within_share(distances, updates) >= WITHIN_THRESHOLD),
+                success_return=math.nan if by_return is None else int(by_return),
+                updates_to_median=math.nan if to_median is None else to_median)
 
 
 def train_table(experiment, results):
@@ -121,6 +192,26 @@ def train_table(experiment, results):
         row.update(em_iterations_mean=_mean_over_updates(metrics, "em_iterations"),
                    run_seconds_mean=mean_and_se([_run_seconds(m) for m in metrics])[0],
                    sweep_wall_seconds=wall, machine=machine)
+        success = [_success(m, experiment.domain, u) for m in metrics]
+        reference = reference_return(experiment.domain)
+        to_median = [s["updates_to_median"] for s in success
+                     if not math.isnan(s["updates_to_median"])]
+        to_median_mean, to_median_se = mean_and_se(to_median)
+        row.update(success_distance=goal_distance_column(experiment.domain),
+                   success_window=SUCCESS_WINDOW,
+                   success_median_share=np.mean([s["success_median"] for s in success]),
+                   within_threshold=WITHIN_THRESHOLD,
+                   last_within_share_mean=np.mean([s["last_within_share"] for s in success]),
+                   success_within_share=np.mean([s["success_within"] for s in success]),
+                   reference_return=math.nan if reference is None else reference,
+                   return_tolerance=RETURN_TOLERANCE,
+                   success_return_share=(math.nan if reference is None else
+                                         np.mean([s["success_return"] for s in success])),
+                   median_window=MEDIAN_WINDOW,
+                   median_reached_share=len(to_median) / len(points),
+                   updates_to_median_mean=to_median_mean, updates_to_median_se=to_median_se,
+                   updates_to_median_median=(float(np.median(to_median)) if to_median
+                                             else math.nan))
         rows.append(row)
     return rows
 
@@ -134,7 +225,10 @@ def trial_checkpoints(updates):
 def trials_table(experiment, results):
     """One row per finished run of a training experiment: its true return at
     ``trial_checkpoints(U)``, its evaluation's final and closest distance to the goal at U, when
-    it first came within GOAL_RADIUS (closest approach), whether it converged, its seconds."""
+    it first came within GOAL_RADIUS (closest approach), whether it converged, its seconds, and
+    the success columns (the module's docstring): ``last_median_distance`` and
+    ``last_within_share`` of the last SUCCESS_WINDOW evaluations, ``success_median``,
+    ``success_within``, ``success_return`` (1 or 0) and ``updates_to_median``."""
     u = experiment.updates
     rows = []
     done = sorted(finished(experiment.points, results), key=lambda p: (
@@ -150,6 +244,7 @@ def trials_table(experiment, results):
                    first_in_region=math.nan if first is None else first,
                    converged=int(converged(m["closest_distance"], u)),
                    run_seconds=_run_seconds(m))
+        row.update(_success(m, experiment.domain, u))
         rows.append(row)
     return rows
 
@@ -188,14 +283,50 @@ def _train_markdown(rows):
          for r in rows])
 
 
+def _success_markdown(rows):
+    """Rules (a)-(c) and the updates until the running median is in the region, per model
+    and N, headed by their definitions."""
+    first = rows[0]
+    radius = number(first["goal_radius"], "{:g}")
+    window = first["success_window"]
+    distance = ("closest approach" if first["success_distance"] == "closest_distance"
+                else "final distance")
+    reference = number(first["reference_return"], "{:.0f}")
+    tolerance = number(float(first["return_tolerance"]) * 100, "{:g}")
+    share = round(float(first["within_threshold"]) * int(window))
+    return markdown_table(
+        ["model", "N", "trials",
+         f"(a) median {distance} of the last {window} evaluations within {radius} m",
+         f"(b) at least {share} of the last {window} within {radius} m",
+         f"(c) final return within {tolerance} % of the hand-made controller's ({reference})",
+         f"updates until the {first['median_window']}-update median is within {radius} m: "
+         "mean ± se (median; trials)"],
+        [[r["model"], r["N"], r["trials"], count_of(r["success_median_share"], r["trials"]),
+          count_of(r["success_within_share"], r["trials"]),
+          count_of(r["success_return_share"], r["trials"]),
+          mean_se(r["updates_to_median_mean"], r["updates_to_median_se"], "{:.1f}")
+          + f" ({number(r['updates_to_median_median'], '{:.0f}')}; "
+          + f"{count_of(r['median_reached_share'], r['trials'])})"]
+         for r in rows])
+
+
 def _trials_markdown(rows):
     checkpoints = [c[len("return_at_"):] for c in rows[0] if c.startswith("return_at_")]
+
+    def yes(cell):
+        return "-" if cell in ("", None) else ("yes" if cell == "1" else "no")
+
     return markdown_table(
         ["model", "N", "trial", "true return after " + " / ".join(checkpoints),
          "closest approach at U [m]", "first in the goal region (update)", "converged",
-         "run s"],
+         f"median of the last {SUCCESS_WINDOW} [m]",
+         f"last {SUCCESS_WINDOW} within {GOAL_RADIUS:g} m", "(a) / (b) / (c)",
+         f"{MEDIAN_WINDOW}-update median within {GOAL_RADIUS:g} m (update)", "run s"],
         [[r["model"], r["N"], r["trial"],
           " / ".join(number(r[f"return_at_{c}"], "{:.0f}") for c in checkpoints),
           number(r["closest_distance"], "{:.1f}"), number(r["first_in_region"], "{:.0f}"),
-          "yes" if r["converged"] == "1" else "no", number(r["run_seconds"], "{:.0f}")]
+          yes(r["converged"]), number(r["last_median_distance"], "{:.1f}"),
+          number(float(r["last_within_share"]) * 100, "{:.0f}") + " %",
+          " / ".join(yes(r[c]) for c in ("success_median", "success_within", "success_return")),
+          number(r["updates_to_median"], "{:.0f}"), number(r["run_seconds"], "{:.0f}")]
          for r in rows])
