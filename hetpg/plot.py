@@ -81,74 +81,132 @@ def save_figure(fig, out, pdf=False):
 # -- Fig. 2: learning curves ---------------------------------------------------------------------
 
 
-def learning_curves_from_arrays(panels, band="std", title=None, yscale="linear"):
-    """Fig. 2 layout: one panel per (domain, N), one line per model, mean and a band over seeds.
+BANDS = {"se": "mean ± 1 s.e. over trials", "std": "mean ± 1 s.d. over trials",
+         "ci": "mean ± 95 % CI over trials"}
 
-    panels: {(domain, N): {model: returns (S, U + 1)}} — true return of S seeds after each of U
-    updates (column 0: the initial policy). band: "std" (mean +- one standard deviation over
-    seeds) or "ci" (mean +- the 95 % normal interval of the mean, 1.96 std / sqrt(S)).
-    yscale: "linear", or "log" (Fig. 3b): the cost -return on a log axis, mean and band
-    negated, the band cut where it would cross zero.
+
+def band_half_width(returns, band="se"):
+    """Half-width (U + 1,) of the band around the mean of `returns` (S, U + 1) at each update,
+    over the finite values: "se" the standard error sd / sqrt(S) (sd with ddof 1, as the tables'
+    ``mean_and_se``; 0 for one trial), "std" sd, "ci" 1.96 sd / sqrt(S)."""
+    if band not in BANDS:
+        raise ValueError(f"band: expected one of {sorted(BANDS)}, got {band!r}")
+    returns = np.atleast_2d(np.asarray(returns, dtype=np.float64))
+    finite = np.isfinite(returns)
+    count = finite.sum(axis=0)
+    values = np.where(finite, returns, 0.0)
+    mean = values.sum(axis=0) / np.maximum(count, 1)
+    squares = np.where(finite, (values - mean) ** 2, 0.0).sum(axis=0)
+    sd = np.sqrt(squares / np.maximum(count - 1, 1))
+    if band == "std":
+        return sd
+    se = sd / np.sqrt(np.maximum(count, 1))
+    return 1.96 * se if band == "ci" else se
+
+
+def learning_curves_from_arrays(panels, band="se", title=None, yscale="linear",
+                                references=None):
+    """Fig. 2 as the paper draws it: one panel per (domain, model), one line per N, the mean
+    and a band over trials; the heteroscedastic GP's row above the standard GP's (the paper's
+    "bottom row"), one column per domain.
+
+    Each panel has its own y scale, fitted to its mean curves (and its reference line), not
+    to its bands: a trial far off widens its N's band, which may leave the panel, but flattens
+    neither the other model's panel nor the other N's curves beyond what it does to its mean.
+
+    panels: {(domain, model): {N: returns (S, U + 1)}} — true return of S trials after each of
+    U updates (column 0: the initial policy). band: "se" (default: mean +- one standard error,
+    sd / sqrt(S)), "std" (one standard deviation) or "ci" (the 95 % normal interval of the
+    mean): ``band_half_width``. yscale: "linear", or "log" (Fig. 3b): the cost -return on a
+    log axis, mean and band negated, the band cut where it would cross zero. references:
+    {domain: return}, a dashed line in that domain's panels (a hand-made controller's return).
     """
-    if band not in ("std", "ci"):
-        raise ValueError(f"band: expected 'std' or 'ci', got {band!r}")
+    if band not in BANDS:
+        raise ValueError(f"band: expected one of {sorted(BANDS)}, got {band!r}")
     if yscale not in ("linear", "log"):
         raise ValueError(f"yscale: expected 'linear' or 'log', got {yscale!r}")
-    sign = -1.0 if yscale == "log" else 1.0
     if not panels:
-        raise ValueError("panels: expected at least one (domain, N) panel")
-    keys = sorted(panels, key=lambda k: (k[0], k[1]))
-    # A lone panel gets 6 in, so that a two-line title fits over it.
-    fig, axes = plt.subplots(1, len(keys), figsize=(max(4.2 * len(keys), 6.0), 3.4), squeeze=False,
-                             sharey=len({k[0] for k in keys}) == 1)
-    for ax, key in zip(axes[0], keys):
-        domain, n = key
-        for model in sorted(panels[key]):
-            returns = np.atleast_2d(np.asarray(panels[key][model], dtype=np.float64))
-            mean = np.nanmean(returns, axis=0)
-            spread = np.nanstd(returns, axis=0)
-            seeds = returns.shape[0]
-            if band == "ci":
-                spread = 1.96 * spread / np.sqrt(seeds)
-            updates = np.arange(returns.shape[1])
-            colour = MODEL_COLOURS.get(model)
-            low, high = np.sort([sign * (mean - spread), sign * (mean + spread)], axis=0)
-            if yscale == "log":
-                low = np.where(low > 0, low, np.nan)
-            ax.plot(updates, sign * mean, color=colour,
-                    label=f"{MODEL_LABELS.get(model, model)} ({seeds} seed{'s' * (seeds > 1)})")
-            ax.fill_between(updates, low, high, color=colour, alpha=0.25, linewidth=0)
-        ax.set_yscale(yscale)
-        ax.set_title(f"{domain}, N = {n} trajectories")
-        ax.set_xlabel("policy update")
-        ax.xaxis.set_major_locator(matplotlib.ticker.MaxNLocator(integer=True))
-        ax.grid(alpha=0.3)
-    axes[0][0].set_ylabel("true return" if yscale == "linear" else "cost, −true return (log)")
-    axes[0][0].legend(loc="lower right" if yscale == "linear" else "upper right",
-                      fontsize="small")
-    band_text = "mean ± 1 s.d. over seeds" if band == "std" else "mean ± 95 % CI over seeds"
-    fig.suptitle(title or f"Learning curves ({band_text})")
+        raise ValueError("panels: expected at least one (domain, model) panel")
+    sign = -1.0 if yscale == "log" else 1.0
+    references = references or {}
+    columns = sorted({domain for domain, _ in panels})
+    rows = sorted({model for _, model in panels},
+                  key=lambda m: (list(MODEL_LABELS).index(m) if m in MODEL_LABELS else 99, m))
+    every_n = sorted({n for curves in panels.values() for n in curves})
+    colours = dict(zip(every_n, plt.get_cmap("viridis")(np.linspace(0.0, 0.8, len(every_n)))))
+    fig, axes = plt.subplots(len(rows), len(columns), squeeze=False,
+                             figsize=(max(5.2 * len(columns), 6.0), 3.3 * len(rows)))
+    for row, model in enumerate(rows):
+        for column, domain in enumerate(columns):
+            ax = axes[row][column]
+            curves = panels.get((domain, model))
+            if not curves:
+                ax.set_visible(False)
+                continue
+            shown = []  # what the y range covers: the means and the reference
+            for n in sorted(curves):
+                returns = np.atleast_2d(np.asarray(curves[n], dtype=np.float64))
+                mean = np.nanmean(returns, axis=0)
+                half = band_half_width(returns, band)
+                updates = np.arange(returns.shape[1])
+                low, high = np.sort([sign * (mean - half), sign * (mean + half)], axis=0)
+                if yscale == "log":
+                    low = np.where(low > 0, low, np.nan)
+                trials = returns.shape[0]
+                ax.plot(updates, sign * mean, color=colours[n], linewidth=1.2,
+                        label=f"N = {n} ({trials} trial{'s' * (trials > 1)})")
+                ax.fill_between(updates, low, high, color=colours[n], alpha=0.2, linewidth=0)
+                shown.append(sign * mean)
+            if references.get(domain) is not None:
+                ax.axhline(sign * references[domain], color="0.3", linestyle="--",
+                           linewidth=1.0, label="hand-made controller")
+                shown.append([sign * references[domain]])
+            ax.set_yscale(yscale)
+            _fit_y(ax, np.concatenate([np.ravel(v) for v in shown]), yscale)
+            ax.set_title(f"{domain}, {MODEL_LABELS.get(model, model)}")
+            ax.set_xlabel("policy update")
+            ax.xaxis.set_major_locator(matplotlib.ticker.MaxNLocator(integer=True))
+            ax.grid(alpha=0.3)
+            ax.set_ylabel("true return" if yscale == "linear" else "cost, −true return (log)")
+            ax.legend(loc="best", fontsize="small")
+    fig.suptitle(title or f"Learning curves ({BANDS[band]})")
     fig.tight_layout()
     return fig
 
 
+def _fit_y(ax, values, yscale):
+    """The y range of `ax`: `values` (its mean curves and reference) with a 5 % margin."""
+    values = values[np.isfinite(values) & ((values > 0) if yscale == "log" else True)]
+    if values.size == 0:
+        return
+    low, high = float(values.min()), float(values.max())
+    if yscale == "log":
+        ratio = (high / low) ** 0.05 if high > low else 1.1
+        ax.set_ylim(low / ratio, high * ratio)
+    else:
+        margin = 0.05 * (high - low) if high > low else max(abs(high), 1.0) * 0.05
+        ax.set_ylim(low - margin, high + margin)
+
+
 def learning_curve_panels(runs):
-    """{(domain, N): {model: returns (S, U + 1)}} of loaded runs; seeds cut to the shortest run."""
+    """{(domain, model): {N: returns (S, U + 1)}} of loaded runs; trials cut to the shortest
+    run of their (domain, model, N)."""
     grouped = {}
     for run in runs:
-        key = (run.config.domain, run.config.trajectories)
-        grouped.setdefault(key, {}).setdefault(run.config.model, []).append(
+        key = (run.config.domain, run.config.model)
+        grouped.setdefault(key, {}).setdefault(run.config.trajectories, []).append(
             run.metrics["true_return"])
-    panels = {}
-    for key, models in grouped.items():
-        panels[key] = {}
-        for model, curves in models.items():
-            length = min(len(c) for c in curves)
-            panels[key][model] = np.stack([c[:length] for c in curves])
-    return panels
+    return {key: {n: stack_curves(c) for n, c in curves.items()}
+            for key, curves in grouped.items()}
 
 
-def learning_curves_figure(runs, band="std"):
+def stack_curves(curves):
+    """(S, U + 1) of S learning curves, each cut to the shortest."""
+    length = min(len(c) for c in curves)
+    return np.stack([np.asarray(c[:length], dtype=np.float64) for c in curves])
+
+
+def learning_curves_figure(runs, band="se"):
     """Fig. 2 from loaded runs (``load_runs``)."""
     return learning_curves_from_arrays(learning_curve_panels(runs), band=band)
 

@@ -58,26 +58,85 @@ def _check_png(path):
     assert len(np.unique(image.reshape(-1, image.shape[-1]), axis=0)) > 20
 
 
-def test_learning_curves_one_panel_per_n_and_pdf(runs, tmp_path):
+def test_learning_curves_one_panel_per_model_with_n_overlaid_and_pdf(runs, tmp_path):
     panels = plot.learning_curve_panels(plot.load_runs(runs))
-    assert sorted(panels) == [("point", 2), ("point", 4)]
-    assert panels[("point", 2)]["het"].shape == (2, UPDATES + 1)  # 2 seeds, U + 1 points
+    assert sorted(panels) == [("point", "gp"), ("point", "het")]
+    assert sorted(panels[("point", "het")]) == [2, 4]
+    assert panels[("point", "het")][2].shape == (2, UPDATES + 1)  # 2 seeds, U + 1 points
     fig = plot.learning_curves_figure(plot.load_runs(runs))
-    assert len(fig.axes) == 2
-    labels = [line.get_label() for line in fig.axes[0].lines]
-    assert any("heteroscedastic" in lab for lab in labels) and any("standard" in lab for lab in labels)
+    assert [ax.get_title() for ax in fig.axes] == ["point, heteroscedastic GP",
+                                                    "point, standard GP"]
+    for ax in fig.axes:
+        assert [line.get_label() for line in ax.lines] == ["N = 2 (2 trials)", "N = 4 (2 trials)"]
     written = plot.save_figure(fig, tmp_path / "fig2.png", pdf=True)
     _check_png(written[0])
     assert written[1].read_bytes().startswith(b"%PDF")
 
 
-def test_mean_and_band_match_numpy():
+def _band(ax, index=0):
+    """(lower, upper) edges of the index-th fill_between band of `ax`, per update."""
+    vertices = ax.collections[index].get_paths()[0].vertices  # the polygon around the band
+    x, y = vertices[:, 0], vertices[:, 1]
+    updates = np.unique(x)
+    return (np.array([y[x == u].min() for u in updates]),
+            np.array([y[x == u].max() for u in updates]))
+
+
+def test_the_band_is_one_standard_error_of_the_mean():
+    rng = np.random.default_rng(5)
+    returns = rng.normal(-1000.0, 300.0, size=(7, 6))
+    fig = plot.learning_curves_from_arrays({("usv", "het"): {10: returns}})
+    (ax,) = fig.axes
+    (line,) = ax.lines
+    np.testing.assert_allclose(line.get_ydata(), returns.mean(axis=0))
+    low, high = _band(ax)
+    # the independent truth: the sample sd (ddof 1) over sqrt(7), not the sd itself
+    se = np.array([np.std(column, ddof=1) for column in returns.T]) / np.sqrt(7)
+    np.testing.assert_allclose((high - low) / 2, se, rtol=1e-9)
+    np.testing.assert_allclose((high + low) / 2, returns.mean(axis=0), rtol=1e-9)
+    # one trial: no spread to show, a band of width 0
+    fig = plot.learning_curves_from_arrays({("usv", "het"): {10: returns[:1]}})
+    low, high = _band(fig.axes[0])
+    np.testing.assert_allclose(high - low, 0.0)
+
+
+def test_other_bands_and_a_bad_band():
     returns = np.array([[0.0, 1.0, 2.0], [2.0, 3.0, 6.0]])
-    fig = plot.learning_curves_from_arrays({("usv", 10): {"het": returns}})
-    (line,) = fig.axes[0].lines
-    np.testing.assert_allclose(line.get_ydata(), [1.0, 2.0, 4.0])
-    band = fig.axes[0].collections[0].get_paths()[0].vertices[:, 1]
-    np.testing.assert_allclose([band.min(), band.max()], [0.0, 6.0])  # mean +- std: 1-1, 4+2
+    sd = np.array([np.sqrt(2.0), np.sqrt(2.0), np.sqrt(8.0)])  # ddof 1
+    np.testing.assert_allclose(plot.band_half_width(returns, "std"), sd)
+    np.testing.assert_allclose(plot.band_half_width(returns, "ci"), 1.96 * sd / np.sqrt(2))
+    np.testing.assert_allclose(plot.band_half_width(returns), sd / np.sqrt(2))
+    with_nan = np.array([[0.0, np.nan], [2.0, 4.0], [4.0, 8.0]])  # NaN: that trial is left out
+    np.testing.assert_allclose(plot.band_half_width(with_nan),
+                               [2.0 / np.sqrt(3), np.sqrt(8.0) / np.sqrt(2)])
+    with pytest.raises(ValueError, match="band"):
+        plot.learning_curves_from_arrays({("usv", "het"): {10: returns}}, band="iqr")
+
+
+def test_each_panel_has_its_own_y_scale_and_the_reference_line():
+    updates = np.arange(11)
+    het = {n: np.stack([-1000.0 + 50 * updates + k for k in range(3)]) for n in (5, 10, 20)}
+    gp = {5: np.stack([-1000.0 - 1e5 * updates, -1000.0 + 0 * updates])}  # one trial diverges
+    fig = plot.learning_curves_from_arrays({("point", "het"): het, ("point", "gp"): gp},
+                                           references={"point": -600.0})
+    het_ax, gp_ax = fig.axes
+    assert het_ax.get_title() == "point, heteroscedastic GP"
+    # the het panel spans its own curves (about -1000..-500), untouched by gp's -5e5
+    low, high = het_ax.get_ylim()
+    assert -1200 < low < -1000 and -500 < high < 0
+    assert gp_ax.get_ylim()[0] < -4e5
+    assert [line.get_label() for line in het_ax.lines] == [
+        "N = 5 (3 trials)", "N = 10 (3 trials)", "N = 20 (3 trials)", "hand-made controller"]
+    np.testing.assert_allclose(het_ax.lines[-1].get_ydata(), [-600.0, -600.0])
+    colours = {tuple(line.get_color()) for line in het_ax.lines[:3]}
+    assert len(colours) == 3  # N told apart by colour
+    # as the paper: the standard GP's row below the heteroscedastic GP's, a column per domain
+    fig = plot.learning_curves_from_arrays({(d, m): het for d in ("point", "usv")
+                                            for m in ("gp", "het")})
+    assert [ax.get_title() for ax in fig.axes] == [
+        "point, heteroscedastic GP", "usv, heteroscedastic GP", "point, standard GP",
+        "usv, standard GP"]
+    assert fig.axes[0].get_position().y0 > fig.axes[2].get_position().y1
 
 
 def test_model_error_and_trajectories(runs, tmp_path):

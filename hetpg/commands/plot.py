@@ -4,8 +4,9 @@
     hetpg-plot trajectories runs/usv-het-n10-s0 --out fig4.png
     hetpg-plot model-error runs/usv-*-n*-s* --out fig3a.png
 
-curves: one panel per (domain, N), one line per model, mean and a band (one standard deviation,
-or --band ci: the 95 % interval of the mean) over seeds. trajectories: the initial and final
+curves: one panel per (domain, model), one line per N, each panel on its own y scale: the mean
+and a band over seeds (one standard error; --band std: one standard deviation, --band ci: the
+95 % interval of the mean). trajectories: the initial and final
 policies (and evenly spaced updates when the run keeps policies.npz), simulated in the true
 environment from the fixed start. model-error: mean one-step MSE per state variable against N.
 """
@@ -41,8 +42,9 @@ def parser():
         return s
 
     curves = common("curves", "true return against update (Fig. 2)")
-    curves.add_argument("--band", choices=("std", "ci"), default="std",
-                        help="band over seeds: one s.d. (std) or the 95%% CI of the mean (ci)")
+    curves.add_argument("--band", choices=tuple(plot.BANDS), default="se",
+                        help="band over seeds: one s.e. (se), one s.d. (std) or the 95%% CI of "
+                        "the mean (ci)")
     trajectories = common("trajectories", "x-y paths over sigma(r) (Fig. 4)", many=False)
     trajectories.add_argument("--seed", type=non_negative_int, default=0,
                               help="environment seed")

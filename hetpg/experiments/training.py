@@ -67,17 +67,20 @@ class TrainingFigure(GridKind):
         return {"": table, "-trials": trials_table(experiment, results)} if table else {}
 
     def figure(self, experiment, results, tables):
+        """One panel per model, N = 5/10/20 overlaid: the mean and one standard error over
+        trials, the hand-made controller's return dashed."""
         panels = {}
         for point in finished(experiment.points, results):
             metrics = _metrics_to(results, point, experiment.updates)
-            key = (experiment.domain, point.settings["trajectories"])
-            panels.setdefault(key, {}).setdefault(point.settings["model"], []).append(
+            key = (experiment.domain, point.settings["model"])
+            panels.setdefault(key, {}).setdefault(point.settings["trajectories"], []).append(
                 metrics["true_return"])
-        panels = {k: {m: np.stack(c) for m, c in v.items()} for k, v in panels.items()}
-        title = (f"{experiment.name}: true return, mean ± 1 s.d. over trials"
+        panels = {k: {n: np.stack(c) for n, c in v.items()} for k, v in panels.items()}
+        title = (f"{experiment.name}: true return, mean ± 1 s.e. over trials"
                  + ("\n(log scale of the cost, −return)" if self.log_scale else ""))
-        return plot.learning_curves_from_arrays(panels, band="std", title=title,
-                                                yscale="log" if self.log_scale else "linear")
+        return plot.learning_curves_from_arrays(
+            panels, band="se", title=title, yscale="log" if self.log_scale else "linear",
+            references={experiment.domain: reference_return(experiment.domain)})
 
     def markdown_rows(self, experiment, rows, results):
         """The per-(model, N) table, then the per-run one when its CSV is there."""
