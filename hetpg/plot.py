@@ -105,10 +105,12 @@ def band_half_width(returns, band="se"):
 
 
 def learning_curves_from_arrays(panels, band="se", title=None, yscale="linear",
-                                references=None):
+                                references=None, overlay="N"):
     """Fig. 2 as the paper draws it: one panel per (domain, model), one line per N, the mean
     and a band over trials; the heteroscedastic GP's row above the standard GP's (the paper's
-    "bottom row"), one column per domain.
+    "bottom row"), one column per domain. overlay="model" (Fig. 3b, which compares the models
+    on one plot): one panel per (domain, N), one line per model instead; panels are then
+    {(domain, N): {model: returns}}.
 
     Each panel has its own y scale, fitted to its mean curves (and its reference line), not
     to its bands: a trial far off widens its N's band, which may leave the panel, but flattens
@@ -125,27 +127,33 @@ def learning_curves_from_arrays(panels, band="se", title=None, yscale="linear",
         raise ValueError(f"band: expected one of {sorted(BANDS)}, got {band!r}")
     if yscale not in ("linear", "log"):
         raise ValueError(f"yscale: expected 'linear' or 'log', got {yscale!r}")
+    if overlay not in ("N", "model"):
+        raise ValueError(f"overlay: expected 'N' or 'model', got {overlay!r}")
     if not panels:
         raise ValueError("panels: expected at least one (domain, model) panel")
     sign = -1.0 if yscale == "log" else 1.0
     references = references or {}
     columns = sorted({domain for domain, _ in panels})
-    rows = sorted({model for _, model in panels},
-                  key=lambda m: (list(MODEL_LABELS).index(m) if m in MODEL_LABELS else 99, m))
-    every_n = sorted({n for curves in panels.values() for n in curves})
-    colours = dict(zip(every_n, plt.get_cmap("viridis")(np.linspace(0.0, 0.8, len(every_n)))))
+    lines = {line for curves in panels.values() for line in curves}
+    if overlay == "N":
+        rows = sorted({model for _, model in panels}, key=_model_order)
+        every_n = sorted(lines)
+        colours = dict(zip(every_n, plt.get_cmap("viridis")(np.linspace(0, 0.8, len(every_n)))))
+    else:
+        rows = sorted({n for _, n in panels})
+        colours = {m: MODEL_COLOURS.get(m) for m in lines}
     fig, axes = plt.subplots(len(rows), len(columns), squeeze=False,
                              figsize=(max(5.2 * len(columns), 6.0), 3.3 * len(rows)))
-    for row, model in enumerate(rows):
+    for row, key in enumerate(rows):
         for column, domain in enumerate(columns):
             ax = axes[row][column]
-            curves = panels.get((domain, model))
+            curves = panels.get((domain, key))
             if not curves:
                 ax.set_visible(False)
                 continue
             shown = []  # what the y range covers: the means and the reference
-            for n in sorted(curves):
-                returns = np.atleast_2d(np.asarray(curves[n], dtype=np.float64))
+            for line in sorted(curves, key=_model_order if overlay == "model" else None):
+                returns = np.atleast_2d(np.asarray(curves[line], dtype=np.float64))
                 mean = np.nanmean(returns, axis=0)
                 half = band_half_width(returns, band)
                 updates = np.arange(returns.shape[1])
@@ -153,9 +161,11 @@ def learning_curves_from_arrays(panels, band="se", title=None, yscale="linear",
                 if yscale == "log":
                     low = np.where(low > 0, low, np.nan)
                 trials = returns.shape[0]
-                ax.plot(updates, sign * mean, color=colours[n], linewidth=1.2,
-                        label=f"N = {n} ({trials} trial{'s' * (trials > 1)})")
-                ax.fill_between(updates, low, high, color=colours[n], alpha=0.2, linewidth=0)
+                ax.plot(updates, sign * mean, color=colours[line], linewidth=1.2,
+                        label=(f"N = {line}" if overlay == "N" else MODEL_LABELS.get(line, line))
+                        + f" ({trials} trial{'s' * (trials > 1)})")
+                ax.fill_between(updates, low, high, color=colours[line], alpha=0.2,
+                                linewidth=0)
                 shown.append(sign * mean)
             if references.get(domain) is not None:
                 ax.axhline(sign * references[domain], color="0.3", linestyle="--",
@@ -163,7 +173,8 @@ def learning_curves_from_arrays(panels, band="se", title=None, yscale="linear",
                 shown.append([sign * references[domain]])
             ax.set_yscale(yscale)
             _fit_y(ax, np.concatenate([np.ravel(v) for v in shown]), yscale)
-            ax.set_title(f"{domain}, {MODEL_LABELS.get(model, model)}")
+            ax.set_title(f"{domain}, {MODEL_LABELS.get(key, key)}" if overlay == "N"
+                         else f"{domain}, N = {key} trajectories")
             ax.set_xlabel("policy update")
             ax.xaxis.set_major_locator(matplotlib.ticker.MaxNLocator(integer=True))
             ax.grid(alpha=0.3)
@@ -172,6 +183,12 @@ def learning_curves_from_arrays(panels, band="se", title=None, yscale="linear",
     fig.suptitle(title or f"Learning curves ({BANDS[band]})")
     fig.tight_layout()
     return fig
+
+
+def _model_order(model):
+    """Sort key: the heteroscedastic GP first, then the standard GP, then any other."""
+    return (list(MODEL_LABELS).index(model) if model in MODEL_LABELS else len(MODEL_LABELS),
+            model)
 
 
 def _fit_y(ax, values, yscale):

@@ -231,3 +231,16 @@ def test_model_errors_name_the_file_when_columns_are_missing(tmp_path):
         "\n".join(",".join(line.split(",")[i] for i in keep) for line in text) + "\n")
     with pytest.raises(RunDirectoryError, match=r"metrics\.csv: missing column\(s\)"):
         plot.model_errors(plot.load_runs([run]))
+
+
+def test_models_overlaid_one_panel_per_n_for_fig3b():
+    returns = np.array([[-5.0, -4.0, -3.0], [-7.0, -6.0, -3.0]])
+    fig = plot.learning_curves_from_arrays(
+        {("auv", 5): {"gp": returns, "het": returns - 1.0}}, overlay="model", yscale="log")
+    (ax,) = fig.axes
+    assert ax.get_title() == "auv, N = 5 trajectories"
+    assert [line.get_label() for line in ax.lines] == ["heteroscedastic GP (2 trials)",
+                                                       "standard GP (2 trials)"]
+    np.testing.assert_allclose(ax.lines[1].get_ydata(), [6.0, 5.0, 3.0])  # the cost, -mean
+    with pytest.raises(ValueError, match="overlay"):
+        plot.learning_curves_from_arrays({("auv", 5): {"gp": returns}}, overlay="trials")

@@ -20,7 +20,8 @@ FIG3B = TrainingFigure(
     "fig3b", ("auv",), help="auv learning curves, T = 100",
     # The paper does not state U for the AUV (Fig. 3b): 200 as for Fig. 2, an option.
     paper=Scale((5,), 10, 200, dict(horizon=100)),
-    quick=Scale((1,), 2, 2, dict(horizon=100, n_samples=10, max_iter=2)), log_scale=True)
+    quick=Scale((1,), 2, 2, dict(horizon=100, n_samples=10, max_iter=2)), log_scale=True,
+    overlay="model")  # the paper's Fig. 3b compares the two models on one plot
 FIG4 = PathsFigure(
     "fig4", ("point", "usv"), help="paths as the policy improves", source=FIG2,
     trajectories=10)  # N of the fig2 run whose policies Fig. 4 shows (the paper does not say)

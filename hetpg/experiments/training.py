@@ -52,14 +52,16 @@ MEDIAN_WINDOW = 10  # the updates-until rule's running median
 class TrainingFigure(GridKind):
     """A figure of learning curves: het and gp training runs over N x trial, to U updates.
 
-    log_scale: the curves' cost (-return) on a log scale (Fig. 3b's AUV).
+    log_scale: the curves' cost (-return) on a log scale (Fig. 3b's AUV). overlay: "N" (Fig. 2:
+    a panel per model, a line per N) or "model" (Fig. 3b: a panel per N, a line per model).
     """
 
     task = TrainTask
 
-    def __init__(self, name, domains, help, paper, quick, log_scale=False):
+    def __init__(self, name, domains, help, paper, quick, log_scale=False, overlay="N"):
         super().__init__(name, domains, help, paper, quick)
         self.log_scale = log_scale
+        self.overlay = overlay
 
     def tables(self, experiment, results):
         """{"": train_table, "-trials": trials_table} ({} when no run has finished)."""
@@ -67,20 +69,22 @@ class TrainingFigure(GridKind):
         return {"": table, "-trials": trials_table(experiment, results)} if table else {}
 
     def figure(self, experiment, results, tables):
-        """One panel per model, N = 5/10/20 overlaid: the mean and one standard error over
-        trials, the hand-made controller's return dashed."""
+        """One panel per model, N = 5/10/20 overlaid (or per N, the models overlaid): the mean
+        and one standard error over trials, the hand-made controller's return dashed."""
         panels = {}
         for point in finished(experiment.points, results):
             metrics = _metrics_to(results, point, experiment.updates)
-            key = (experiment.domain, point.settings["model"])
-            panels.setdefault(key, {}).setdefault(point.settings["trajectories"], []).append(
+            model, n = point.settings["model"], point.settings["trajectories"]
+            panel, line = (model, n) if self.overlay == "N" else (n, model)
+            panels.setdefault((experiment.domain, panel), {}).setdefault(line, []).append(
                 metrics["true_return"])
         panels = {k: {n: np.stack(c) for n, c in v.items()} for k, v in panels.items()}
         title = (f"{experiment.name}: true return, mean ± 1 s.e. over trials"
                  + ("\n(log scale of the cost, −return)" if self.log_scale else ""))
         return plot.learning_curves_from_arrays(
             panels, band="se", title=title, yscale="log" if self.log_scale else "linear",
-            references={experiment.domain: reference_return(experiment.domain)})
+            references={experiment.domain: reference_return(experiment.domain)},
+            overlay=self.overlay)
 
     def markdown_rows(self, experiment, rows, results):
         """The per-(model, N) table, then the per-run one when its CSV is there."""
