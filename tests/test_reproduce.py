@@ -281,6 +281,13 @@ def test_the_fig2_table_of_hand_made_runs(tmp_path):
     assert experiment.kind.markdown(experiment, results) == "\n\n".join(text.split("\n\n")[:2])
 
 
+def test_a_table_cell_keeps_the_digits_its_markdown_rounds(tmp_path):
+    from hetpg.experiments.tables import number, read_table, write_table
+    write_table(tmp_path / "t.csv", [dict(initial_return=-18037.499999999898)])
+    (row,) = read_table(tmp_path / "t.csv")
+    assert number(row["initial_return"], "{:.0f}") == "-18037"  # not -18037.5, then -18038
+
+
 def test_the_success_rules_on_hand_made_distances():
     # U = 30: the last 20 evaluations are updates 11-30; update 0 never counts
     distances = np.full(31, 50.0)

@@ -29,8 +29,13 @@ def write_table(path, rows):
 
 
 def _cell(value):
+    # every digit (the shortest repr that reads back exactly): with 8 significant digits the
+    # usv's initial return -18037.4999999999 was written -18037.5 and then shown as -18038
     if isinstance(value, float):
-        return "" if math.isnan(value) else f"{value:.8g}"
+        if math.isnan(value):
+            return ""
+        text = repr(float(value))
+        return text[:-2] if text.endswith(".0") else text
     return value
 
 
