@@ -39,8 +39,9 @@ class Defaults:
     max_step: float
     dtheta: float
     gamma: float = 1.0
-    step_rule: str = "capped"
-    line_search: int = 0
+    step_rule: str = "trust"
+    line_search: int = 4
+    verify: bool = False
     schedule: str = "fixed"
     schedule_decay: float = 50.0
     explore: float = 0.0
@@ -200,8 +201,8 @@ DOMAINS = {
         policy_factory=_usv_policy,
         initial_params=USV_INITIAL,
         defaults=Defaults(trajectories=10, updates=200, beta=1e-7, max_step=0.002, dtheta=1e-4,
-                          step_rule="normalized", line_search=4, schedule="robbins-monro",
-                          schedule_decay=20.0, max_iter=5),
+                          schedule="robbins-monro", schedule_decay=20.0, max_iter=5,
+                          verify=True),
     ),
     "auv": Domain(
         name="auv",

@@ -237,6 +237,11 @@ class Config:
     explore: float = _setting(
         None, checks.non_negative_float,
         "sd of data-collection action noise, a fraction of the action half-range")
+    verify: bool = _setting(
+        None, checks.flag,
+        "trust: take a step the model accepted only if the new policy does no worse than the "
+        "current one on a true episode from the fixed start with the run's fixed verification "
+        "noise (one true episode per accepted step; a refused step halves the radius)")
     accumulate: bool = _setting(False, checks.flag,
                                 "keep D_f across updates instead of Alg. 2 line 4's reset")
     n_samples: int = _setting(100, checks.positive_int, "M of Alg. 1")
@@ -283,6 +288,9 @@ class Config:
                 raise checks.SettingError(field.name, "a value (resolve the config first)", None)
             field.metadata["check"](field.name, value)
         check_mode(self.rollout, self.particles, mode_name="rollout")
+        if self.verify and self.step_rule != "trust":
+            raise checks.SettingError("verify", "step_rule 'trust' (only its steps are verified)",
+                                      self.verify)
         if self.model == "het" and self.search == "carried" and self.h_optimize != "first":
             raise checks.SettingError(
                 "search", "'full' with h_optimize 'every' (a carried search needs h_optimize "
@@ -312,6 +320,7 @@ def setting_default(name):
 
 
 _INITIAL_EVALUATION = 2**32 - 1  # the "update" index of the initial policy's evaluation seeds
+_VERIFICATION = 2**32 - 2  # the "update" index of the verification episodes' seed (Config.verify)
 
 
 UpdateSeeds = collections.namedtuple("UpdateSeeds", "collect model rollout evaluation")
@@ -336,6 +345,8 @@ class Trainer:
         self.data = Transitions.empty(self.domain.n_state, self.policy.n_actions)
         self.update = 0
         self.radius = None  # the trust radius (step_rule "trust"); None: max_step at update 0
+        self.verified = None  # the current policy's verification return (Config.verify), once
+        # known (metrics column verified_return, which Trainer.restore reads back)
         self.warm = True  # False after a garbage model: the next fit starts cold, not from it
 
     def restore(self, params, model, data, update, rows):
@@ -346,6 +357,8 @@ class Trainer:
         radius = rows[-1].get("trust_radius") if update > 0 else None
         self.radius = None if radius is None or not np.isfinite(radius) else float(radius)
         self.warm = not (update > 0 and rows[-1].get("step_garbage", 0) == 1)
+        verified = rows[-1].get("verified_return") if update > 0 else None
+        self.verified = None if verified is None or not np.isfinite(verified) else float(verified)
 
     # -- pieces ------------------------------------------------------------------------------
 
@@ -378,6 +391,26 @@ class Trainer:
         final = [distance[log.episode == e][-1] for e in episodes]
         closest = [distance[log.episode == e].min() for e in episodes]
         return float(np.mean(final)), float(np.mean(closest))
+
+    def verification_return(self, params):
+        """The true return of the policy with `params` on the run's verification episode: the
+        fixed start and the same USBL noise every time (common random numbers), so two policies
+        are compared on equal terms."""
+        seed = update_seeds(self.config.seed, _VERIFICATION).evaluation
+        return self.evaluate(self.policy.with_params(params), seed)[0]
+
+    def verify(self, theta, step):
+        """(step, 1) if the policy theta + step does no worse than theta on the verification
+        episode, else (zero step, 0); the number of true episodes run is in self.verifications."""
+        if self.verified is None:
+            self.verified = self.verification_return(theta)
+            self.verifications += 1
+        candidate = self.verification_return(theta + step)
+        self.verifications += 1
+        if candidate < self.verified:
+            return np.zeros_like(step), 0
+        self.verified = candidate
+        return step, 1
 
     def fit(self, data, seed):
         """Het_Update (Alg. 1) warm-started from the last model, or a standard GP fit (also
@@ -438,14 +471,24 @@ class Trainer:
             return self.model_returns(model, batch, rollout_seed)
 
         if cfg.step_rule == "trust":
+            radius = max_step if self.radius is None else min(self.radius, max_step)
             decision = trust_region_step(
-                searched, theta, grad, evaluated["all"],
-                max_step if self.radius is None else self.radius, max_step, cfg.line_search,
+                searched, theta, grad, evaluated["all"], radius, max_step, cfg.line_search,
                 ABSURD_FACTOR * np.abs(episode_returns(new)).max())
             step = decision.step
             self.radius, self.warm = decision.radius, not decision.garbage
-            trust_row = dict(trust_radius=decision.radius, step_accepted=decision.accepted,
-                             step_garbage=decision.garbage)
+            trust_row = dict(step_accepted=decision.accepted, step_garbage=decision.garbage)
+            if cfg.verify:
+                self.verifications = 0
+                verified = -1  # no step to verify
+                if decision.accepted:
+                    step, verified = self.verify(theta, step)
+                    if not verified:  # refuted by the true episode: as a refused step
+                        self.radius = max(radius * TRUST_SHRINK, TRUST_FLOOR * max_step)
+                trust_row.update(step_verified=verified, verify_episodes=self.verifications,
+                                 verified_return=(np.nan if self.verified is None
+                                                  else self.verified))
+            trust_row["trust_radius"] = self.radius
         else:
             step = parameter_step(grad, beta, max_step, cfg.step_rule)
             if cfg.line_search:

@@ -65,7 +65,7 @@ _MAX_HISTORY = 10**6
 # changing how an old run resumes.
 LEGACY_SETTINGS = {"step_rule": "capped", "line_search": 0, "explore": 0.0, "max_iter": 10,
                    "schedule": "fixed", "schedule_decay": 50.0, "search": "full",
-                   "estimator": gp.PAPER}
+                   "estimator": gp.PAPER, "verify": False}
 
 
 class RunDirectoryError(ValueError):

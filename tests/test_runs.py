@@ -463,12 +463,15 @@ def test_resume_refuses_a_folder_in_a_files_place_before_writing(tmp_path, refer
     assert _files(run) == before
 
 
-def test_a_trust_rule_run_resumes_to_the_numbers_of_an_uninterrupted_one(tmp_path):
-    # The trust radius and the cold-refit flag are rebuilt from the checkpoint's rows
-    # (hetpg.pg.Trainer.restore), not kept in memory only. A max step of 1 makes update 1 step
-    # and update 2 find a garbage model (a smaller radius, a cold refit after it).
-    trust = [*ARGS[:4], "--seed", "5", "--n-samples", "10", "--max-iter", "2",
-             "--step-rule", "trust", "--line-search", "3", "--max-step", "1"]
+@pytest.mark.parametrize("seed", [1, 5])
+def test_a_trust_rule_run_resumes_to_the_numbers_of_an_uninterrupted_one(tmp_path, seed):
+    # The trust radius, the cold-refit flag and the verification return are rebuilt from the
+    # checkpoint's rows (hetpg.pg.Trainer.restore), not kept in memory only. A max step of 1
+    # makes seed 1 take a verified step at update 1 and find garbage models from update 2 on
+    # (a smaller radius, cold refits), and seed 5 have its steps of updates 1 and 4 refuted by
+    # the verification episode (whose return, computed once, must survive the resume at 2).
+    trust = [*ARGS[:4], "--seed", str(seed), "--n-samples", "10", "--max-iter", "2",
+             "--step-rule", "trust", "--line-search", "3", "--max-step", "1", "--verify"]
     whole, parts = tmp_path / "whole", tmp_path / "parts"
     assert train("--out", whole, *trust, "--updates", "4").returncode == 0
     assert train("--out", parts, *trust, "--updates", "1").returncode == 0
@@ -476,5 +479,9 @@ def test_a_trust_rule_run_resumes_to_the_numbers_of_an_uninterrupted_one(tmp_pat
         assert train("--out", parts, "--resume", "--updates", updates).returncode == 0
     assert_same(whole, parts)
     metrics = runs.read_metrics(whole)
-    assert metrics["step_accepted"][1] == 1 and metrics["step_garbage"][2] == 1
-    assert metrics["trust_radius"][2] < metrics["trust_radius"][1]
+    if seed == 1:
+        assert metrics["step_verified"][1] == 1 and metrics["step_garbage"][2] == 1
+        assert metrics["trust_radius"][2] < metrics["trust_radius"][1]
+    else:
+        assert metrics["step_verified"][1] == 0 and metrics["step_accepted"][4] == 1
+        assert metrics["verify_episodes"][4] == 1  # the current policy's return was known

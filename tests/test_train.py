@@ -59,12 +59,13 @@ def test_runs_written_before_new_settings_resume_with_their_old_behaviour(tmp_pa
     run = runs.Run.create(tmp_path / "old", Config(**{**TINY, "domain": "usv", "updates": 2}))
     run.step()
     run.close()
-    # A run from before step_rule, line_search and explore existed; their behaviour then was
-    # capped, no line search, no exploration.
-    forget_settings(tmp_path / "old", ("step_rule", "line_search", "explore"))
+    # A run from before step_rule, line_search, verify and explore existed; their behaviour
+    # then was capped, no line search, no verification, no exploration.
+    forget_settings(tmp_path / "old", ("step_rule", "line_search", "verify", "explore"))
     resumed = runs.Run.resume(tmp_path / "old")
     cfg = resumed.trainer.config
-    assert (cfg.step_rule, cfg.line_search, cfg.explore) == ("capped", 0, 0.0)  # not usv's defaults
+    assert (cfg.step_rule, cfg.line_search, cfg.verify, cfg.explore) == (
+        "capped", 0, False, 0.0)  # not usv's defaults
     _finish(resumed)
 
 
@@ -162,27 +163,64 @@ def test_rollout_defaults_per_domain():
     assert Config(domain="usv", rollout="sample").resolved().particles == 10
 
 
-def test_usv_default_step_is_normalized_and_line_searched(monkeypatch):
+def test_every_domains_default_step_is_the_trust_rule(monkeypatch):
     from hetpg import pg
 
+    for name in ("point", "usv", "auv"):
+        config = Config(domain=name).resolved()
+        assert (config.step_rule, config.line_search) == ("trust", 4), name
     config = Config(domain="usv", trajectories=3, updates=1, seed=0, n_samples=20, max_iter=3)
     trainer = Trainer(config)
-    assert (trainer.config.step_rule, trainer.config.line_search) == ("normalized", 4)
-    searched, real = [], pg.line_search
+    calls, real = [], pg.trust_region_step
 
-    def spy(evaluate, theta, step, k):
-        searched.append((np.linalg.norm(step), k))
-        return real(evaluate, theta, step, k)
+    def spy(*args):
+        decision = real(*args)
+        calls.append((args[4], args[5], args[6], decision))
+        return decision
 
-    monkeypatch.setattr(pg, "line_search", spy)
+    monkeypatch.setattr(pg, "trust_region_step", spy)
     theta = trainer.policy.params
     row, _ = trainer.step()
-    # update 0 of the Robbins-Monro schedule: a normalized step of the full max_step went into
-    # the line search with k = 4, which kept it or a halving of it.
-    assert searched == [(pytest.approx(trainer.config.max_step), 4)]
+    # update 0 of the Robbins-Monro schedule: the radius is the full max_step, 4 lengths tried;
+    # the policy moved by the decision's step, which the metrics row records
+    [(radius, max_radius, k, decision)] = calls
+    assert (radius, max_radius, k) == (trainer.config.max_step, trainer.config.max_step, 4)
+    np.testing.assert_array_equal(trainer.policy.params, theta + decision.step)
+    assert row["step_norm"] == pytest.approx(np.linalg.norm(decision.step))
+    assert (row["step_accepted"], row["trust_radius"]) == (decision.accepted, decision.radius)
     lengths = trainer.config.max_step * 0.5 ** np.arange(4)
-    change = np.linalg.norm(trainer.policy.params - theta)
-    assert np.isclose(change, lengths, rtol=1e-9).any() and change == pytest.approx(row["step_norm"])
+    assert (np.isclose(row["step_norm"], lengths, rtol=1e-9).any() if decision.accepted
+            else row["step_norm"] == 0)
+
+
+def test_verified_steps_never_lose_on_the_verification_episode():
+    # --verify: a step the model accepted is taken only if the new policy's return on the
+    # verification episode (fixed start, fixed noise) is no lower; recomputed here from the
+    # policy history with a fresh trainer, so the cached value cannot hide a wrong comparison.
+    config = Config(domain="usv", trajectories=2, updates=6, seed=3, n_samples=10, max_iter=2,
+                    verify=True)
+    trainer = Trainer(config)
+    judge = Trainer(config)
+    history, rows = [trainer.policy.params], []
+    for _ in range(6):
+        row, _ = trainer.step()
+        rows.append(row)
+        history.append(trainer.policy.params)
+    outcomes = {row["step_verified"] for row in rows}
+    assert outcomes <= {-1, 0, 1} and 1 in outcomes and 0 in outcomes, outcomes
+    for before, after, row, previous in zip(history, history[1:], rows, [None] + rows):
+        if row["step_verified"] == 1:
+            assert judge.verification_return(after) >= judge.verification_return(before)
+            assert row["verified_return"] == judge.verification_return(after)
+        else:  # refused by the model or the true episode: the policy is kept
+            np.testing.assert_array_equal(after, before)
+        if row["step_verified"] == 0:  # refuted: half the radius this update tried
+            tried = config.resolved().max_step if previous is None else previous["trust_radius"]
+            assert row["trust_radius"] == pytest.approx(max(
+                0.5 * min(tried, row["beta"] / config.resolved().beta
+                          * config.resolved().max_step), 1e-3 * config.resolved().max_step))
+    with pytest.raises(Exception, match="verify"):
+        Config(domain="usv", step_rule="normalized", verify=True).resolved()
 
 
 def test_exploration_noise_has_the_stated_sd_and_stays_in_bounds():
