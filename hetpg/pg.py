@@ -400,17 +400,17 @@ class Trainer:
         return self.evaluate(self.policy.with_params(params), seed)[0]
 
     def verify(self, theta, step):
-        """(step, 1) if the policy theta + step does no worse than theta on the verification
-        episode, else (zero step, 0); the number of true episodes run is in self.verifications."""
+        """(step, 1, episodes) if the policy theta + step does no worse than theta on the
+        verification episode, else (zero step, 0, episodes); episodes: the true episodes run."""
+        episodes = 1
         if self.verified is None:
             self.verified = self.verification_return(theta)
-            self.verifications += 1
+            episodes += 1
         candidate = self.verification_return(theta + step)
-        self.verifications += 1
         if candidate < self.verified:
-            return np.zeros_like(step), 0
+            return np.zeros_like(step), 0, episodes
         self.verified = candidate
-        return step, 1
+        return step, 1, episodes
 
     def fit(self, data, seed):
         """Het_Update (Alg. 1) warm-started from the last model, or a standard GP fit (also
@@ -479,13 +479,12 @@ class Trainer:
             self.radius, self.warm = decision.radius, not decision.garbage
             trust_row = dict(step_accepted=decision.accepted, step_garbage=decision.garbage)
             if cfg.verify:
-                self.verifications = 0
-                verified = -1  # no step to verify
+                verified, episodes = -1, 0  # no step to verify
                 if decision.accepted:
-                    step, verified = self.verify(theta, step)
+                    step, verified, episodes = self.verify(theta, step)
                     if not verified:  # refuted by the true episode: as a refused step
                         self.radius = max(radius * TRUST_SHRINK, TRUST_FLOOR * max_step)
-                trust_row.update(step_verified=verified, verify_episodes=self.verifications,
+                trust_row.update(step_verified=verified, verify_episodes=episodes,
                                  verified_return=(np.nan if self.verified is None
                                                   else self.verified))
             trust_row["trust_radius"] = self.radius
