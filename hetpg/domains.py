@@ -41,6 +41,7 @@ class Defaults:
     gamma: float = 1.0
     step_rule: str = "trust"
     line_search: int = 4
+    momentum: float = 0.5
     verify: bool = False
     schedule: str = "fixed"
     schedule_decay: float = 50.0
@@ -188,7 +189,7 @@ DOMAINS = {
         policy_factory=_point_policy,
         initial_params=POINT_INITIAL,
         defaults=Defaults(trajectories=10, updates=200, beta=1e-6, max_step=0.01, dtheta=1e-3,
-                          explore=0.2, rollout="sample", sample_particles=10),
+                          explore=0.2),
     ),
     "usv": Domain(
         name="usv",

@@ -16,7 +16,11 @@ predicts an improvement at the new parameters (the best of the trust radius and 
 halvings, else no step); the radius (<= max_step_i) doubles after an accepted step and halves
 after a refused one and on garbage (a non-finite gradient or a model return beyond
 ABSURD_FACTOR times the update's own episode returns), which also keeps the policy and refits
-the next model cold. Why usv needs the
+the next model cold. With ``momentum`` mu > 0 the trust rule's direction is not grad / |grad| but
+the running average m_i = mu m_(i-1) + (1 - mu) grad_i / |grad_i| of the unit gradients
+(``averaged_direction``; garbage updates leave m as it was): the model gradients of successive
+updates are nearly uncorrelated in direction (cosine 0.0 +- 0.35 on point), so the average
+keeps what they share. Why usv needs the
 normalized, line-searched, decaying step: its model gradients span orders of magnitude between
 updates and cross a ridge of the return, so a fixed beta stalls or zig-zags (measurements in
 docs/notes/learner.md).
@@ -130,6 +134,18 @@ ABSURD_FACTOR = 10.0
 """A model return further than ABSURD_FACTOR times the largest |true return| of the update's own
 training episodes from 0 is garbage (the model, not the policy, produced it)."""
 
+def averaged_direction(direction, grad, momentum):
+    """m = momentum * direction + (1 - momentum) * grad / |grad| (the trust rule's search
+    direction with ``Config.momentum``); `direction` None (no average yet) gives grad / |grad|.
+    grad: (d,), finite and not zero."""
+    grad = np.asarray(grad, dtype=np.float64)
+    length = float(np.linalg.norm(grad))
+    if not (np.isfinite(length) and length > 0.0):
+        raise ValueError(f"grad: expected a finite, non-zero gradient, got norm {length}")
+    unit = grad / length
+    return unit if direction is None else momentum * direction + (1.0 - momentum) * unit
+
+
 TrustStep = collections.namedtuple("TrustStep", "step radius accepted garbage")
 TrustStep.__doc__ = """What ``trust_region_step`` decided: the step (d,), the radius the next
 update starts from, and the metrics flags: accepted (1 a step was taken) and garbage (1 the
@@ -242,6 +258,10 @@ class Config:
         "trust: take a step the model accepted only if the new policy does no worse than the "
         "current one on a true episode from the fixed start with the run's fixed verification "
         "noise (one true episode per accepted step; a refused step halves the radius)")
+    momentum: float = _setting(
+        None, checks.non_negative_float,
+        "trust: the search direction is the running average m = mu m + (1 - mu) grad / |grad| "
+        "of the unit model gradients (mu in [0, 1); 0: grad itself; other rules: 0)")
     accumulate: bool = _setting(False, checks.flag,
                                 "keep D_f across updates instead of Alg. 2 line 4's reset")
     n_samples: int = _setting(100, checks.positive_int, "M of Alg. 1")
@@ -269,8 +289,11 @@ class Config:
         domain = domains_lib.get(self.domain)
         values = dataclasses.asdict(self)
         for name, value in values.items():
-            if value is None and name in _DOMAIN_SETTINGS:
+            if value is None and name in _DOMAIN_SETTINGS - {"momentum"}:
                 values[name] = getattr(domain.defaults, name)
+        if values["momentum"] is None:  # only the trust rule averages its direction
+            values["momentum"] = (domain.defaults.momentum if values["step_rule"] == "trust"
+                                  else 0.0)
         if values["particles"] is None:
             values["particles"] = (1 if values["rollout"] == "mean"
                                    else domain.defaults.sample_particles)
@@ -288,6 +311,11 @@ class Config:
                 raise checks.SettingError(field.name, "a value (resolve the config first)", None)
             field.metadata["check"](field.name, value)
         check_mode(self.rollout, self.particles, mode_name="rollout")
+        if not self.momentum < 1.0:
+            raise checks.SettingError("momentum", "a value in [0, 1)", self.momentum)
+        if self.momentum and self.step_rule != "trust":
+            raise checks.SettingError("momentum", "0 unless step_rule is 'trust' (only its "
+                                      "direction is averaged)", self.momentum)
         if self.verify and self.step_rule != "trust":
             raise checks.SettingError("verify", "step_rule 'trust' (only its steps are verified)",
                                       self.verify)
@@ -348,11 +376,13 @@ class Trainer:
         self.verified = None  # the current policy's verification return (Config.verify), once
         # known (metrics column verified_return, which Trainer.restore reads back)
         self.warm = True  # False after a garbage model: the next fit starts cold, not from it
+        self.direction = None  # the averaged unit gradient (Config.momentum), once there is one
 
-    def restore(self, params, model, data, update, rows):
-        """The state after update `update` of a run (its checkpoint's params, model and data,
-        and its metrics rows), as ``step`` left it."""
+    def restore(self, params, model, data, update, rows, direction=None):
+        """The state after update `update` of a run (its checkpoint's params, model, data and
+        averaged direction, and its metrics rows), as ``step`` left it."""
         self.policy = self.policy.with_params(params)
+        self.direction = None if direction is None else np.array(direction, dtype=np.float64)
         self.model, self.data, self.update = model, data, update
         radius = rows[-1].get("trust_radius") if update > 0 else None
         self.radius = None if radius is None or not np.isfinite(radius) else float(radius)
@@ -472,11 +502,17 @@ class Trainer:
 
         if cfg.step_rule == "trust":
             radius = max_step if self.radius is None else min(self.radius, max_step)
+            averaged = None  # a zero or non-finite grad goes on as it is (no step; garbage)
+            if cfg.momentum and np.all(np.isfinite(grad)) and np.any(grad):
+                averaged = averaged_direction(self.direction, grad, cfg.momentum)
+            bound = ABSURD_FACTOR * np.abs(episode_returns(new)).max()
             decision = trust_region_step(
-                searched, theta, grad, evaluated["all"], radius, max_step, cfg.line_search,
-                ABSURD_FACTOR * np.abs(episode_returns(new)).max())
+                searched, theta, grad if averaged is None else averaged, evaluated["all"],
+                radius, max_step, cfg.line_search, bound)
             step = decision.step
             self.radius, self.warm = decision.radius, not decision.garbage
+            if averaged is not None and not decision.garbage:
+                self.direction = averaged
             trust_row = dict(step_accepted=decision.accepted, step_garbage=decision.garbage)
             if cfg.verify:
                 verified, episodes = -1, 0  # no step to verify

@@ -12,8 +12,9 @@
                       has, when it is there)
     checkpoint.npz    ``meta``, a string: JSON {format, version, config, update, rows, model};
                       ``params`` float64 (d,) = ``history[-1]``; ``history`` float64
-                      (update + 1, d); ``data:<field>`` the kept Transitions (0 rows unless
-                      ``accumulate``); ``model:<key>`` the arrays of the model's state
+                      (update + 1, d); ``direction`` float64 (d,), the averaged unit
+                      gradient (only with momentum > 0, once there is one); ``data:<field>``
+                      the kept Transitions (0 rows unless ``accumulate``); ``model:<key>`` the arrays of the model's state
                       (hetpg.gp.state.LAYOUTS, n <= the rows the data allows, d = n_state +
                       n_actions, m = n_state, hyperparameters inside the box the fit searches)
     transitions/update-NNNN.npz   the Transitions fields (hetpg.data), float64 (rows, n), (rows,
@@ -65,7 +66,7 @@ _MAX_HISTORY = 10**6
 # changing how an old run resumes.
 LEGACY_SETTINGS = {"step_rule": "capped", "line_search": 0, "explore": 0.0, "max_iter": 10,
                    "schedule": "fixed", "schedule_decay": 50.0, "search": "full",
-                   "estimator": gp.PAPER, "verify": False}
+                   "estimator": gp.PAPER, "verify": False, "momentum": 0.0}
 
 
 class RunDirectoryError(ValueError):
@@ -347,6 +348,8 @@ def _split_state(prefix, state, arrays):
 
 def write_checkpoint(path, trainer, rows, history):
     arrays = {"params": trainer.policy.params, "history": np.asarray(history, np.float64)}
+    if trainer.direction is not None:
+        arrays["direction"] = trainer.direction
     for field in TRANSITION_FIELDS:
         arrays["data:" + field] = getattr(trainer.data, field)
     model = None if trainer.model is None else _split_state("model:", trainer.model.state(),
@@ -459,7 +462,8 @@ def read_checkpoint(path):
             config = _check_meta(meta, file)
             shape = LogShape.of(config)
             update = meta["update"]
-            fixed = {"meta", "params", "history", *("data:" + f for f in TRANSITION_FIELDS)}
+            fixed = {"meta", "params", "history", "direction",
+                     *("data:" + f for f in TRANSITION_FIELDS)}
             unexpected = set(archive.headers) - fixed - {k for k in archive.headers
                                                          if k.startswith("model:")}
             if unexpected:
@@ -475,6 +479,15 @@ def read_checkpoint(path):
             archive.check("data:rewards", "f", (rows,))
             archive.check("data:episode", "i", (rows,))
             params, history = archive.read("params"), archive.read("history")
+            direction = None
+            if "direction" in archive.headers:
+                if not config.momentum:
+                    raise RunDirectoryError(f"{file}: a direction member, but the config's "
+                                            "momentum is 0 (nothing is averaged)")
+                archive.check("direction", "f", (shape.n_params,))
+                direction = archive.read("direction")
+                if not np.all(np.isfinite(direction)):
+                    raise RunDirectoryError(f"{file}: direction holds NaN or inf")
             data = Transitions(**{f: archive.read("data:" + f) for f in TRANSITION_FIELDS})
             if not all(np.all(np.isfinite(getattr(data, f))) for f in TRANSITION_FIELDS):
                 raise RunDirectoryError(f"{file}: the kept data hold NaN or inf")
@@ -496,4 +509,4 @@ def read_checkpoint(path):
     if not all(math.isfinite(v) for v in params) or not np.all(np.isfinite(history)):
         raise RunDirectoryError(f"{file}: params or history hold NaN or inf")
     return dict(config=config, update=update, rows=meta["rows"], params=params,
-                history=list(history), data=data, model=model)
+                history=list(history), data=data, model=model, direction=direction)

@@ -231,7 +231,7 @@ class Run:
             config = dataclasses.replace(config, updates=updates)
             trainer = Trainer(config)
             trainer.restore(state["params"], state["model"], state["data"], state["update"],
-                            state["rows"])
+                            state["rows"], state["direction"])
             run = cls(path, trainer, state["rows"], state["history"], lock)
             run._repair()
             write_config(path, config)

@@ -7,7 +7,7 @@ from envs import common
 from hetpg import domains
 from hetpg.gp import GP
 from hetpg import pg
-from hetpg.pg import (Config, central_difference_gradient, learning_rate, line_search,
+from hetpg.pg import (Config, averaged_direction, central_difference_gradient, learning_rate, line_search,
                       parameter_step, trust_region_step)
 from hetpg.policy import LinearPolicy
 from hetpg.rollout import rollout_returns, rollout_returns_loop
@@ -316,3 +316,53 @@ def test_trust_steps_converge_to_the_maximiser_and_shrink_near_it():
     # step would keep 0.05 and end up to 0.05 away)
     assert radii[:5] == [max_radius] * 5 and lengths[:5] == pytest.approx([max_radius] * 5)
     assert np.median(lengths[-100:]) < 0.1 * max_radius
+
+
+def test_the_averaged_direction_is_the_running_mean_of_unit_gradients():
+    g1, g2 = np.array([3.0, 4.0]), np.array([0.0, -2.0])
+    np.testing.assert_allclose(averaged_direction(None, g1, 0.8), [0.6, 0.8])  # no average yet
+    m = averaged_direction(averaged_direction(None, g1, 0.8), g2, 0.8)
+    np.testing.assert_allclose(m, 0.8 * np.array([0.6, 0.8]) + 0.2 * np.array([0.0, -1.0]))
+    # a gradient's length does not weigh: only its direction enters
+    np.testing.assert_allclose(averaged_direction(m, 1e9 * g2, 0.8),
+                               averaged_direction(m, 1e-9 * g2, 0.8))
+    for bad in (np.zeros(2), np.array([np.inf, 1.0]), np.array([np.nan, 0.0])):
+        with pytest.raises(ValueError, match="grad: expected a finite, non-zero"):
+            averaged_direction(m, bad, 0.8)
+
+
+def _noisy_trust_run(momentum, seed, updates=150, d=8, noise=3.0):
+    """Alg. 2's trust rule on models whose gradient direction is mostly error: the truth
+    -|theta - optimum|^2 plus a random linear tilt each update, noise times the true gradient's
+    size (cosine of a model gradient with the true one about 1 / sqrt(1 + noise^2) = 0.32, as
+    the point robot's successive model gradients: docs/notes/learner.md). Returns the final
+    distance to the analytic maximiser."""
+    rng = np.random.default_rng(seed)
+    optimum = np.full(d, 2.0 / np.sqrt(d)) / 2  # |optimum| = 1, 50 radii from theta = 0
+    theta, radius, max_radius, direction = np.zeros(d), 0.02, 0.02, None
+    for _ in range(updates):
+        tilt = noise * 2 * np.linalg.norm(theta - optimum) * rng.standard_normal(d) / np.sqrt(d)
+
+        def model(batch, tilt=tilt):
+            batch = np.atleast_2d(batch)
+            return -np.sum((batch - optimum) ** 2, axis=1) + batch @ tilt
+
+        grad = central_difference_gradient(model, theta, 1e-4)
+        if momentum:
+            direction = averaged_direction(direction, grad, momentum)
+        decision = trust_region_step(model, theta, direction if momentum else grad,
+                                     model(theta), radius, max_radius, 4, 1e9)
+        theta, radius = theta + decision.step, decision.radius
+    return np.linalg.norm(theta - optimum)
+
+
+def test_momentum_gets_nearer_the_optimum_of_models_whose_gradients_are_mostly_error():
+    # 20 fixed seeds, 150 updates of at most 0.02 (3 times the distance to cover): with the
+    # direction averaged (momentum 0.5, the default) the policies end at a mean distance of
+    # 0.053 from the maximiser (0.088 with momentum 0.8), against 0.166 for the plain trust
+    # rule (measured when written); all reach it exactly on an exact model
+    plain = np.mean([_noisy_trust_run(0.0, seed) for seed in range(20)])
+    averaged = np.mean([_noisy_trust_run(0.5, seed) for seed in range(20)])
+    assert averaged < 0.5 * plain, (averaged, plain)
+    for momentum in (0.0, 0.5, 0.8):
+        assert _noisy_trust_run(momentum, 0, updates=60, noise=0.0) < 1e-6

@@ -471,7 +471,8 @@ def test_a_trust_rule_run_resumes_to_the_numbers_of_an_uninterrupted_one(tmp_pat
     # (a smaller radius, cold refits), and seed 5 have its steps of updates 1 and 4 refuted by
     # the verification episode (whose return, computed once, must survive the resume at 2).
     trust = [*ARGS[:4], "--seed", str(seed), "--n-samples", "10", "--max-iter", "2",
-             "--step-rule", "trust", "--line-search", "3", "--max-step", "1", "--verify"]
+             "--step-rule", "trust", "--line-search", "3", "--max-step", "1", "--verify",
+             "--momentum", "0"]
     whole, parts = tmp_path / "whole", tmp_path / "parts"
     assert train("--out", whole, *trust, "--updates", "4").returncode == 0
     assert train("--out", parts, *trust, "--updates", "1").returncode == 0
@@ -485,3 +486,25 @@ def test_a_trust_rule_run_resumes_to_the_numbers_of_an_uninterrupted_one(tmp_pat
     else:
         assert metrics["step_verified"][1] == 0 and metrics["step_accepted"][4] == 1
         assert metrics["verify_episodes"][4] == 1  # the current policy's return was known
+
+
+def test_the_averaged_direction_resumes_from_the_checkpoint(tmp_path):
+    # --momentum: the search direction averages this update's unit gradient with the ones
+    # before, so it is state the checkpoint must keep; a resumed run repeats the whole one,
+    # and one resumed with that state removed does not (the test can fail both ways).
+    args = [*ARGS[:4], "--seed", "0", "--n-samples", "10", "--max-iter", "2",
+            "--max-step", "0.05", "--momentum", "0.8"]
+    whole, parts, lost = tmp_path / "whole", tmp_path / "parts", tmp_path / "lost"
+    assert train("--out", whole, *args, "--updates", "4").returncode == 0
+    assert train("--out", parts, *args, "--updates", "2").returncode == 0
+    with np.load(parts / runs.CHECKPOINT) as checkpoint:
+        assert checkpoint["direction"].shape == (8,)
+        arrays = {k: checkpoint[k] for k in checkpoint.files if k != "direction"}
+    shutil.copytree(parts, lost)
+    np.savez(lost / runs.CHECKPOINT, **arrays)
+    for run in (parts, lost):
+        assert train("--out", run, "--resume", "--updates", 4).returncode == 0
+    assert_same(whole, parts)
+    accepted = runs.read_metrics(whole)["step_accepted"]
+    assert accepted[3:].sum() >= 1  # a step after the resume, along the averaged direction
+    assert not np.array_equal(numbers(whole)[1], numbers(lost)[1])

@@ -10,6 +10,7 @@ import pytest
 
 from hetpg import runs
 from hetpg.data import Transitions
+from hetpg.checks import SettingError
 from hetpg.pg import Config, Trainer
 from helpers import forget_settings
 
@@ -61,11 +62,12 @@ def test_runs_written_before_new_settings_resume_with_their_old_behaviour(tmp_pa
     run.close()
     # A run from before step_rule, line_search, verify and explore existed; their behaviour
     # then was capped, no line search, no verification, no exploration.
-    forget_settings(tmp_path / "old", ("step_rule", "line_search", "verify", "explore"))
+    forget_settings(tmp_path / "old", ("step_rule", "line_search", "verify", "explore",
+                                       "momentum"))
     resumed = runs.Run.resume(tmp_path / "old")
     cfg = resumed.trainer.config
-    assert (cfg.step_rule, cfg.line_search, cfg.verify, cfg.explore) == (
-        "capped", 0, False, 0.0)  # not usv's defaults
+    assert (cfg.step_rule, cfg.line_search, cfg.verify, cfg.explore, cfg.momentum) == (
+        "capped", 0, False, 0.0, 0.0)  # not usv's defaults
     _finish(resumed)
 
 
@@ -154,13 +156,22 @@ def test_trainer_uses_the_domain_defaults():
 
 
 def test_rollout_defaults_per_domain():
-    point = Config(domain="point").resolved()
-    assert (point.rollout, point.particles) == ("sample", 10)
-    explicit = Config(domain="point", rollout="mean").resolved()
-    assert (explicit.rollout, explicit.particles) == ("mean", 1)
-    usv = Config(domain="usv").resolved()
-    assert (usv.rollout, usv.particles) == ("mean", 1)
-    assert Config(domain="usv", rollout="sample").resolved().particles == 10
+    for name in ("point", "usv", "auv"):
+        config = Config(domain=name).resolved()
+        assert (config.rollout, config.particles) == ("mean", 1), name
+    assert Config(domain="point", rollout="sample").resolved().particles == 10
+    assert Config(domain="usv", rollout="sample", particles=3).resolved().particles == 3
+
+
+def test_momentum_is_the_trust_rules_and_checked():
+    assert Config(domain="point").resolved().momentum == 0.5
+    # the paper's Eq. 5 has no direction to average: no --momentum 0 needed beside it
+    assert Config(domain="point", step_rule="capped").resolved().momentum == 0.0
+    for bad in (1.0, -0.1, float("nan")):
+        with pytest.raises(SettingError, match="^momentum: expected"):
+            Config(domain="usv", momentum=bad).resolved()
+    with pytest.raises(SettingError, match="^momentum: expected 0 unless step_rule is 'trust'"):
+        Config(domain="usv", step_rule="capped", momentum=0.5).resolved()
 
 
 def test_every_domains_default_step_is_the_trust_rule(monkeypatch):
