@@ -33,7 +33,7 @@ ROOT = pathlib.Path(__file__).resolve().parent.parent
 
 
 @pytest.mark.parametrize("args, message", [
-    (["fig5"], "argument {fig2,fig3a,fig3b,fig4,all}: invalid choice: 'fig5'"),
+    (["fig5"], "argument {fig2,fig2-leverage,fig3a,fig3b,fig4,all}: invalid choice: 'fig5'"),
     (["fig2", "--trajectories", "5", "0"],
      "argument --trajectories: expected a positive integer, got 0"),
     (["fig3a", "--trajectories", "x"], "argument --trajectories: expected a positive integer"),
@@ -88,7 +88,7 @@ def test_the_subcommands_come_from_the_registry(monkeypatch, capsys):
         paper=Scale((3,), 1, 2), quick=Scale((1,), 1, 1))
     monkeypatch.setitem(registry.KINDS, "figx", kind)
     p = reproduce.parser()
-    assert "{fig2,fig3a,fig3b,fig4,figx,all}" in p.format_help()
+    assert "{fig2,fig2-leverage,fig3a,fig3b,fig4,figx,all}" in p.format_help()
     assert "a kind of this test only" in p.format_help()
     (experiment,) = reproduce.build_experiments(p.parse_args(["figx", "--domain", "usv",
                                                               "--quick"]))
@@ -102,7 +102,7 @@ def test_the_subcommands_come_from_the_registry(monkeypatch, capsys):
     text = " ".join(capsys.readouterr().out.split())
     assert "a kind of this test only. The paper's grid: N = 3; 1 trials; U = 2 (--quick: N = 1; " \
            "1 trials; U = 1)." in text
-    assert "U of the training runs (fig2, fig3b, fig4, figx)" in text
+    assert "U of the training runs (fig2, fig2-leverage, fig3b, fig4, figx)" in text
     with pytest.raises(SystemExit):
         p.parse_args(["figx", "--domain", "auv"])
     assert "argument --domain: invalid choice: 'auv'" in capsys.readouterr().err
@@ -169,7 +169,16 @@ def test_paper_and_quick_grids():
     quick = registry.get("fig2").build(quick=True)
     assert all(e.name.endswith("-quick") for e in quick)
     every = [e for kind in registry.KINDS.values() for e in kind.build(quick=True)]
-    assert len(points_of(every)) == 48  # fig4 shares fig2's runs
+    assert len(points_of(every)) == 52  # fig4 shares fig2's runs
+    # the other estimator beside Fig. 2: its het runs at N = 10 with fig2's settings otherwise
+    leverage = registry.get("fig2-leverage").build()
+    assert [e.name for e in leverage] == ["fig2-leverage-point", "fig2-leverage-usv"]
+    assert [p.key for p in leverage[1].points] == [
+        f"fig2-leverage-usv/usv-het-n10-t{t}" for t in range(10)]
+    assert leverage[0].points[3].settings == dict(domain="point", model="het", trajectories=10,
+                                                 seed=3, updates=200, estimator="leverage")
+    with pytest.raises(ValueError, match="models: expected one of \\('het',\\)"):
+        registry.get("fig2-leverage").build(models=["gp"])
     with pytest.raises(ValueError, match="figure: expected one of"):
         registry.get("fig5")
 

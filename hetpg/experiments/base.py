@@ -81,6 +81,7 @@ class Kind:
     """
 
     trains = True  # its runs are training runs: U applies
+    models = MODELS  # the models its grid runs (of hetpg.pg.MODELS; a kind may run fewer)
 
     def __init__(self, name, domains, help):
         self.name = name
@@ -93,7 +94,7 @@ class Kind:
     def build(self, domain=None, quick=False, trials=None, updates=None, trajectories=None,
               models=None):
         """The experiments of this kind (one per domain; `domain` picks one), at the paper's
-        scale or `quick`, with trials, U, the N values or the models (of ``hetpg.pg.MODELS``)
+        scale or `quick`, with trials, U, the N values or the models (of the kind's ``models``)
         overridden when given."""
         names = self.domains
         if domain is not None:
@@ -110,11 +111,11 @@ class Kind:
             if not trajectories:
                 raise checks.SettingError("trajectories", "at least one N", trajectories)
         if models is not None:
-            models = tuple(checks.choice("models", m, MODELS) for m in models)
+            models = tuple(checks.choice("models", m, self.models) for m in models)
             if not models:
                 raise checks.SettingError("models", "at least one model", models)
         self.check_options(trajectories, models)
-        models = [m for m in MODELS if m in models] if models else list(MODELS)
+        models = [m for m in self.models if m in models] if models else list(self.models)
         self.check_size(quick, trials, trajectories, models)
         return [self.experiment(d, quick, trials, updates, trajectories, models) for d in names]
 

@@ -10,6 +10,14 @@ from hetpg.experiments.training import TrainingFigure
 FIG2 = TrainingFigure(
     "fig2", ("point", "usv"), help="learning curves of point and usv",
     paper=Scale((5, 10, 20), 10, 200), quick=Scale((2,), 2, 3, dict(n_samples=10, max_iter=2)))
+FIG2_LEVERAGE = TrainingFigure(
+    "fig2-leverage", ("point", "usv"),
+    help="fig2's heteroscedastic runs at N = 10 with the other E-step estimator (leverage)",
+    # Issue 25: the learner's estimator ("paper", Alg. 1) is chosen by the grid, the other one
+    # run at N = 10 beside it; the rest of the configuration is fig2's.
+    paper=Scale((10,), 10, 200, dict(estimator="leverage")),
+    quick=Scale((2,), 2, 3, dict(estimator="leverage", n_samples=10, max_iter=2)),
+    models=("het",))  # the standard GP has no E step
 FIG3A = ModelErrorFigure(
     "fig3a", ("point", "usv", "auv"), help="model error against N (Sec. 3.2)",
     # Sec. 3.2: HeteroscedasticGP(tol=1e-4) with its default max_iter and M.
@@ -26,7 +34,7 @@ FIG4 = PathsFigure(
     "fig4", ("point", "usv"), help="paths as the policy improves", source=FIG2,
     trajectories=10)  # N of the fig2 run whose policies Fig. 4 shows (the paper does not say)
 
-KINDS = {kind.name: kind for kind in (FIG2, FIG3A, FIG3B, FIG4)}
+KINDS = {kind.name: kind for kind in (FIG2, FIG2_LEVERAGE, FIG3A, FIG3B, FIG4)}
 
 
 def get(name):

@@ -33,7 +33,7 @@ import math
 
 import numpy as np
 
-from hetpg import domains, plot, runs, sweeps
+from hetpg import checks, domains, plot, runs, sweeps
 from hetpg.experiments.base import GridKind
 from hetpg.experiments.reference import reference_return
 from hetpg.experiments.tables import (count_of, finished, markdown_table, mean_and_se,
@@ -54,14 +54,17 @@ class TrainingFigure(GridKind):
 
     log_scale: the curves' cost (-return) on a log scale (Fig. 3b's AUV). overlay: "N" (Fig. 2:
     a panel per model, a line per N) or "model" (Fig. 3b: a panel per N, a line per model).
+    models: the models it runs (default both).
     """
 
     task = TrainTask
 
-    def __init__(self, name, domains, help, paper, quick, log_scale=False, overlay="N"):
+    def __init__(self, name, domains, help, paper, quick, log_scale=False, overlay="N",
+                 models=MODELS):
         super().__init__(name, domains, help, paper, quick)
         self.log_scale = log_scale
         self.overlay = overlay
+        self.models = tuple(checks.choice("models", m, MODELS) for m in models)
 
     def tables(self, experiment, results):
         """{"": train_table, "-trials": trials_table} ({} when no run has finished)."""
