@@ -19,8 +19,8 @@ from hetpg.data import episode
 from hetpg.commands import reproduce
 from hetpg.experiments import registry
 from hetpg.experiments.base import Scale, grid, points_of
-from hetpg.experiments.model_test import (model_test, no_change_errors, random_policy_data,
-                                          trajectory_errors)
+from hetpg.experiments.model_test import (model_test, no_change_errors, random_policies,
+                                          random_policy_data, trajectory_errors)
 from hetpg.experiments.tasks import ModelErrorTask, TrainTask
 from hetpg.experiments.reference import reference_controller, reference_return
 from hetpg.experiments.training import (TrainingFigure, goal_distance_column, last_evaluations,
@@ -33,7 +33,7 @@ ROOT = pathlib.Path(__file__).resolve().parent.parent
 
 
 @pytest.mark.parametrize("args, message", [
-    (["fig5"], "argument {fig2,fig2-leverage,fig3a,fig3b,fig4,all}: invalid choice: 'fig5'"),
+    (["fig5"], "argument {fig2,fig2-leverage,fig3a,fig3a-policy,fig3b,fig4,all}: invalid choice: 'fig5'"),
     (["fig2", "--trajectories", "5", "0"],
      "argument --trajectories: expected a positive integer, got 0"),
     (["fig3a", "--trajectories", "x"], "argument --trajectories: expected a positive integer"),
@@ -88,7 +88,7 @@ def test_the_subcommands_come_from_the_registry(monkeypatch, capsys):
         paper=Scale((3,), 1, 2), quick=Scale((1,), 1, 1))
     monkeypatch.setitem(registry.KINDS, "figx", kind)
     p = reproduce.parser()
-    assert "{fig2,fig2-leverage,fig3a,fig3b,fig4,figx,all}" in p.format_help()
+    assert "{fig2,fig2-leverage,fig3a,fig3a-policy,fig3b,fig4,figx,all}" in p.format_help()
     assert "a kind of this test only" in p.format_help()
     (experiment,) = reproduce.build_experiments(p.parse_args(["figx", "--domain", "usv",
                                                               "--quick"]))
@@ -169,7 +169,7 @@ def test_paper_and_quick_grids():
     quick = registry.get("fig2").build(quick=True)
     assert all(e.name.endswith("-quick") for e in quick)
     every = [e for kind in registry.KINDS.values() for e in kind.build(quick=True)]
-    assert len(points_of(every)) == 52  # fig4 shares fig2's runs
+    assert len(points_of(every)) == 64  # fig4 shares fig2's runs
     # the other estimator beside Fig. 2: its het runs at N = 10 with fig2's settings otherwise
     leverage = registry.get("fig2-leverage").build()
     assert [e.name for e in leverage] == ["fig2-leverage-point", "fig2-leverage-usv"]
@@ -179,6 +179,11 @@ def test_paper_and_quick_grids():
                                                  seed=3, updates=200, estimator="leverage")
     with pytest.raises(ValueError, match="models: expected one of \\('het',\\)"):
         registry.get("fig2-leverage").build(models=["gp"])
+    (policy,) = registry.get("fig3a-policy").build()
+    assert len(policy.points) == 2 * 20 * 10 and policy.name == "fig3a-policy-point"
+    assert policy.points[0].settings == dict(
+        domain="point", model="het", trajectories=1, seed=0, horizon=20, tol=1e-4,
+        max_iter=1000, n_samples=100, actions="policy")
     with pytest.raises(ValueError, match="figure: expected one of"):
         registry.get("fig5")
 
@@ -485,6 +490,27 @@ def test_training_sets_grow_by_trajectories_and_the_test_trajectory_is_apart():
     test = random_policy_data(domain, 1, seed=5, horizon=20, stream=1)
     np.testing.assert_array_equal(three.states[:40], two.states)
     assert not np.allclose(test.states[0], three.states[[0, 20, 40]])
+
+
+def test_random_policy_trajectories_follow_their_own_drawn_policy():
+    # actions="policy" (the other reading of Sec. 3.2's "random policy"): episode i is the
+    # policy of the domain's class with the i-th drawn parameters, acting on what it observes
+    domain = domains.get("usv")
+    params = random_policies(domain, 3, seed=4, stream=0)
+    assert params.shape == (3, 16) and np.std(params) == pytest.approx(0.5, rel=0.5)
+    log = random_policy_data(domain, 3, seed=4, horizon=20, stream=0, actions="policy")
+    assert log.n_episodes == 3
+    for i in range(3):
+        rows = log.episode == i
+        policy = domain.make_policy(params[i])
+        np.testing.assert_allclose(log.actions[rows],
+                                   [policy(state) for state in log.states[rows]])
+    # the same starts as the uniform-action reading (one environment stream), other actions
+    uniform = random_policy_data(domain, 3, seed=4, horizon=20, stream=0)
+    np.testing.assert_array_equal(log.true_states[::20], uniform.true_states[::20])
+    assert not np.allclose(log.actions, uniform.actions)
+    with pytest.raises(ValueError, match="actions: expected one of"):
+        random_policy_data(domain, 1, seed=4, horizon=20, stream=0, actions="random")
 
 
 def test_one_model_test_point_records_its_em_iterations(tmp_path):

@@ -4,6 +4,7 @@
     fig2-leverage  point / usv: fig2's het runs at N = 10 with the other E-step estimator
     fig3a  point / usv / auv: Sec. 3.2's model test, N = 1..20 random-policy trajectories of
            T = 20, 10 trials (model error against N)
+    fig3a-policy  point: the same on trajectories of random policies of the policy class
     fig3b  auv, T = 100, N = 5, het and gp, 10 trials, U = 200 (learning curves, log scale)
     fig4   point / usv: paths of one fig2 run's policies as they improve, over the noise field
 
@@ -15,7 +16,8 @@ as Markdown tables for docs/results.md. Quick experiments (``quick=True``: a few
 updates with cheap model settings) are named ``<experiment>-quick`` so that they never mix with
 the paper-scale ones. The rooms:
 
-    registry.py     the paper's kinds (FIG2, FIG2_LEVERAGE, FIG3A, FIG3B, FIG4, their scales): KINDS, get
+    registry.py     the paper's kinds (FIG2, FIG2_LEVERAGE, FIG3A, FIG3A_POLICY, FIG3B, FIG4, their
+                    scales): KINDS, get
     base.py         Scale, Experiment, the Kind skeleton (build, covering, summarise,
                     markdown), the model x N x trial grid and its run names
     training.py     TrainingFigure (fig2, fig2-leverage, fig3b): learning curves, the goal region, the

@@ -1,6 +1,12 @@
-"""The model test of Sec. 3.2 (Fig. 3a): fit a model on N trajectories of uniform random
-actions, roll it out on a fresh one, and measure its error against the true states; the
-no-change reference on the same test trajectory."""
+"""The model test of Sec. 3.2 (Fig. 3a): fit a model on N trajectories of random actions, roll it
+out on a fresh one, and measure its error against the true states; the no-change reference on
+the same test trajectory.
+
+Two readings of the paper's "a test trajectory produced from a random policy initialization"
+(``ACTIONS``): "uniform", actions uniform within the bounds at every step (Fig. 3a's runs), and
+"policy", each trajectory from its own policy of the domain's class with random parameters
+(``random_policies``: each parameter N(0, s^2), s the largest |parameter| of the domain's
+initial policy; the paper gives no distribution, so this one is a choice)."""
 
 import math
 import time
@@ -8,8 +14,8 @@ import warnings
 
 import numpy as np
 
-from hetpg import domains
-from hetpg.data import collect, next_state_from_target
+from hetpg import checks, domains
+from hetpg.data import Transitions, collect, next_state_from_target
 from hetpg.gp import GP, ConvergenceWarning, HeteroscedasticGP
 from hetpg.pg import LEARNER_ESTIMATOR
 
@@ -26,19 +32,38 @@ class UniformActions:
         return self.rng.uniform(self.low, self.high)
 
 
+ACTIONS = ("uniform", "policy")
+
+
+def random_policies(domain, n, seed, stream):
+    """(n, d) random policy parameters of `domain` (a hetpg.domains.Domain) for ``actions=
+    "policy"``: N(0, s^2) each, s = max |initial parameter|; the first k rows are the same for
+    every n >= k."""
+    scale = float(np.max(np.abs(domain.initial_params)))
+    rng = np.random.default_rng(_seed(seed, 2 * stream + 1))
+    return scale * rng.standard_normal((n, domain.initial_params.size))
+
+
 def _seed(seed, stream):
     return int(np.random.SeedSequence([seed, stream]).generate_state(1)[0])
 
 
-def random_policy_data(domain, trajectories, seed, horizon, stream):
-    """`trajectories` episodes of uniform random actions from uniform starts (as Alg. 2
-    collects: ``make_env("uniform", ...)``); streams 0 (training) and 1 (test) are independent,
-    and the first k training trajectories are the same for every N >= k."""
+def random_policy_data(domain, trajectories, seed, horizon, stream, actions="uniform"):
+    """`trajectories` episodes of random actions (`actions`, of ``ACTIONS``) from uniform
+    starts (as Alg. 2 collects: ``make_env("uniform", ...)``); streams 0 (training) and 1
+    (test) are independent, and the first k training trajectories are the same for every
+    N >= k."""
+    checks.choice("actions", actions, ACTIONS)
     env = domain.make_env("uniform", _seed(seed, 2 * stream), horizon)
+    if actions == "policy":
+        log = Transitions.empty(domain.n_state, domain.make_policy().n_actions)
+        for params in random_policies(domain, trajectories, seed, stream):
+            log = log.concatenate(collect(env, domain, domain.make_policy(params), 1))
+        return log
     spec = env.action_spec()
-    actions = UniformActions(spec.minimum, spec.maximum,
+    uniform = UniformActions(spec.minimum, spec.maximum,
                              np.random.default_rng(_seed(seed, 2 * stream + 1)))
-    return collect(env, domain, actions, trajectories)
+    return collect(env, domain, uniform, trajectories)
 
 
 def trajectory_errors(model, log, target="delta"):
@@ -77,25 +102,26 @@ class NoChange:
         return zeros, zeros
 
 
-def no_change_errors(domain, seed, horizon=20, test=None):
+def no_change_errors(domain, seed, horizon=20, test=None, actions="uniform"):
     """``trajectory_errors`` of ``NoChange`` on trial `seed`'s test trajectory (the one
     ``model_test`` tests every N and model of that trial on; `test`: that trajectory when the
     caller has it): a dict of (n,) arrays."""
     spec = domains.get(domain)
     if test is None:
-        test = random_policy_data(spec, 1, seed, horizon, stream=1)
+        test = random_policy_data(spec, 1, seed, horizon, stream=1, actions=actions)
     return trajectory_errors(NoChange(len(spec.state_names)), test)
 
 
 def model_test(domain, model, trajectories, seed, horizon=20, tol=1e-4, max_iter=1000,
-               n_samples=100, estimator=LEARNER_ESTIMATOR):
+               n_samples=100, estimator=LEARNER_ESTIMATOR, actions="uniform"):
     """Sec. 3.2 for one (domain, model, N, trial): fit on N random-policy trajectories of
     `horizon` steps, test on a fresh one (``trajectory_errors``). A JSON-ready dict (its
     file's format and settings are the task's: ``hetpg.experiments.tasks.ModelErrorTask``).
-    estimator: the HeteroscedasticGP's (default Alg. 1 as the paper writes it)."""
+    estimator: the HeteroscedasticGP's (default Alg. 1 as the paper writes it); actions: the
+    reading of "random policy" (``ACTIONS``)."""
     spec = domains.get(domain)
-    train = random_policy_data(spec, trajectories, seed, horizon, stream=0)
-    test = random_policy_data(spec, 1, seed, horizon, stream=1)
+    train = random_policy_data(spec, trajectories, seed, horizon, stream=0, actions=actions)
+    test = random_policy_data(spec, 1, seed, horizon, stream=1, actions=actions)
     fitted = (HeteroscedasticGP(tol=tol, max_iter=max_iter, n_samples=n_samples,
                                 seed=_seed(seed, 4), estimator=estimator)
               if model == "het" else GP(seed=_seed(seed, 4)))
@@ -105,7 +131,8 @@ def model_test(domain, model, trajectories, seed, horizon=20, tol=1e-4, max_iter
         fitted.fit(train.inputs(), train.targets("delta"))
     fit_seconds = time.perf_counter() - start
     errors = trajectory_errors(fitted, test)
-    errors["no_change_rollout"] = no_change_errors(domain, seed, horizon, test)["rollout"]
+    errors["no_change_rollout"] = no_change_errors(domain, seed, horizon, test,
+                                                   actions)["rollout"]
     names = spec.state_names
     het = model == "het"
     return dict(

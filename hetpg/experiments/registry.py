@@ -24,6 +24,16 @@ FIG3A = ModelErrorFigure(
     paper=Scale(tuple(range(1, 21)), 10, None,
                 dict(horizon=20, tol=1e-4, max_iter=1000, n_samples=100)),
     quick=Scale((1, 2, 4), 2, None, dict(horizon=20, tol=1e-4, max_iter=3, n_samples=10)))
+FIG3A_POLICY = ModelErrorFigure(
+    "fig3a-policy", ("point",),
+    help="fig3a's model test on trajectories of random policies of the policy class",
+    # Issue 25: the other reading of Sec. 3.2's "a test trajectory produced from a random
+    # policy initialization" (hetpg.experiments.model_test.ACTIONS), beside fig3a's uniform
+    # random actions; the rest is fig3a's.
+    paper=Scale(tuple(range(1, 21)), 10, None,
+                dict(horizon=20, tol=1e-4, max_iter=1000, n_samples=100, actions="policy")),
+    quick=Scale((1, 2, 4), 2, None,
+                dict(horizon=20, tol=1e-4, max_iter=3, n_samples=10, actions="policy")))
 FIG3B = TrainingFigure(
     "fig3b", ("auv",), help="auv learning curves, T = 100",
     # The paper does not state U for the AUV (Fig. 3b): 200 as for Fig. 2, an option.
@@ -34,7 +44,7 @@ FIG4 = PathsFigure(
     "fig4", ("point", "usv"), help="paths as the policy improves", source=FIG2,
     trajectories=10)  # N of the fig2 run whose policies Fig. 4 shows (the paper does not say)
 
-KINDS = {kind.name: kind for kind in (FIG2, FIG2_LEVERAGE, FIG3A, FIG3B, FIG4)}
+KINDS = {kind.name: kind for kind in (FIG2, FIG2_LEVERAGE, FIG3A, FIG3A_POLICY, FIG3B, FIG4)}
 
 
 def get(name):

@@ -11,7 +11,7 @@ import numpy as np
 from hetpg import checks, domains, runs, sweeps
 from hetpg.files import FileFormatError
 from hetpg.sweeps import schema
-from hetpg.experiments.model_test import horizontal, model_test
+from hetpg.experiments.model_test import ACTIONS, horizontal, model_test
 from hetpg.gp import ESTIMATORS
 from hetpg.pg import MODELS, Config
 
@@ -109,7 +109,8 @@ _MODEL_TEST_CHECKS = dict(domain=lambda n, v: checks.choice(n, v, domains.NAMES)
                           trajectories=checks.positive_int, seed=checks.non_negative_int,
                           horizon=checks.positive_int, tol=checks.positive_float,
                           max_iter=checks.positive_int, n_samples=checks.positive_int,
-                          estimator=lambda n, v: checks.choice(n, v, ESTIMATORS))
+                          estimator=lambda n, v: checks.choice(n, v, ESTIMATORS),
+                          actions=lambda n, v: checks.choice(n, v, ACTIONS))
 
 
 # model-error.json, as ModelErrorTask.run writes it. An error is a number >= 0, or null for an
