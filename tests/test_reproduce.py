@@ -659,3 +659,31 @@ def test_a_damaged_sweep_record_fails_the_aggregate_in_one_line(tmp_path, capsys
     err = capsys.readouterr().err
     assert err.endswith(f"{results / 'fig3a-point' / name}: {message}\n")
     assert err.count("\n") == 1 and "Traceback" not in err
+
+
+def test_commit_also_commits_the_tables_and_the_session_log(tmp_path, monkeypatch):
+    # --commit: one commit per finished run as it finishes, then one for the tables, the
+    # figure and sweep.json's final record, so the results folder is left clean; a second
+    # --aggregate-only --commit has nothing new to commit and succeeds
+    repo = tmp_path / "repo"
+    repo.mkdir()
+    for key in ("GIT_AUTHOR_NAME", "GIT_COMMITTER_NAME"):
+        monkeypatch.setenv(key, "t")
+    for key in ("GIT_AUTHOR_EMAIL", "GIT_COMMITTER_EMAIL"):
+        monkeypatch.setenv(key, "t@example.com")
+    subprocess.run(["git", "-C", str(repo), "init", "-q"], check=True)
+    args = ["fig2", "--quick", "--domain", "usv", "--models", "het", "--trials", "1",
+            "--updates", "1", "--workers", "1", "--no-progress", "--commit",
+            "--results", str(repo / "results"), "--work", str(tmp_path / "work")]
+    assert reproduce.main(args) == 0
+    git = lambda *a: subprocess.run(["git", "-C", str(repo), *a], capture_output=True,
+                                    text=True, check=True).stdout
+    log = git("log", "--format=%s").splitlines()
+    assert log[0] == "results: fig2-usv-quick tables and figure"
+    assert log[1].startswith("results: fig2-usv-quick/usv-het-n2-t0: final true return")
+    assert sorted(git("show", "--name-only", "--format=", "HEAD").split()) == [
+        "results/fig2-usv-quick-trials.csv", "results/fig2-usv-quick.csv",
+        "results/fig2-usv-quick.png", "results/fig2-usv-quick/sweep.json"]
+    assert git("status", "--porcelain", "--untracked-files=all") == ""
+    assert reproduce.main([*args, "--aggregate-only"]) == 0
+    assert len(git("log", "--format=%s").splitlines()) == len(log)

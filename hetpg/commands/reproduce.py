@@ -9,7 +9,8 @@ results/ at the paper's scale and runs/results-quick/ (git-ignored) with --quick
 --results names another folder (apart from --work's). The same command again skips finished
 runs and resumes the others; one command at a time sweeps an experiment. The tables name each
 run they leave out and why. --commit commits each finished run's results folder to git as it
-finishes (its files even where .gitignore ignores them). --ray runs on a local Ray instance,
+finishes (its files even where .gitignore ignores them), then the tables, the figure and the
+session log. --ray runs on a local Ray instance,
 --ray ADDRESS on a cluster (~ and $VARS in --work expand on each node). Without a --domain,
 every domain of the figure.
 """
@@ -79,7 +80,8 @@ def parser():
     where.add_argument("--work", default="runs",
                        help="run directories (checkpoints, transitions; not for committing)")
     where.add_argument("--commit", action="store_true",
-                       help="git add + commit each finished run's results folder")
+                       help="git add + commit each finished run's results folder, then the tables, "
+                       "figure and session log")
     where.add_argument("--aggregate-only", action="store_true",
                        help="run nothing: tables and figures from what --results holds")
     where.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -184,6 +186,16 @@ def main(argv=None):
             p.exit(1, f"{p.prog}: error: {experiment.name}: {error}\n")
         for key, why in omitted:
             print(f"{experiment.name}: left out {key}: {why}")
+        if written and args.commit:  # the tables and the session log's final record too
+            log = pathlib.Path(args.results) / experiment.name / sweeps.SWEEP_LOG
+            try:
+                changed = sweeps.uncommitted(args.results)
+                paths = [f for f in (*written, log) if pathlib.Path(f).resolve() in changed]
+                if paths:
+                    sweeps.commit(args.results, paths,
+                                  f"results: {experiment.name} tables and figure")
+            except sweeps.SweepError as error:
+                p.exit(1, f"{p.prog}: error: {experiment.name}: {error}\n")
         if written:
             print(f"{experiment.name}: wrote " + ", ".join(str(w) for w in written))
         else:
