@@ -334,9 +334,9 @@ def test_the_averaged_direction_is_the_running_mean_of_unit_gradients():
 def _noisy_trust_run(momentum, seed, updates=150, d=8, noise=3.0):
     """Alg. 2's trust rule on models whose gradient direction is mostly error: the truth
     -|theta - optimum|^2 plus a random linear tilt each update, noise times the true gradient's
-    size (cosine of a model gradient with the true one about 1 / sqrt(1 + noise^2) = 0.32, as
-    the point robot's successive model gradients: docs/notes/learner.md). Returns the final
-    distance to the analytic maximiser."""
+    size (cosine of a model gradient with the true one about 1 / sqrt(1 + noise^2) = 0.32; the
+    point robot's steps walk 3 to 12 times their net displacement: docs/notes/learner.md).
+    Returns the final distance to the analytic maximiser."""
     rng = np.random.default_rng(seed)
     optimum = np.full(d, 2.0 / np.sqrt(d)) / 2  # |optimum| = 1, 50 radii from theta = 0
     theta, radius, max_radius, direction = np.zeros(d), 0.02, 0.02, None
