@@ -20,8 +20,7 @@ the next model cold. With ``momentum`` mu > 0 the trust rule's direction is not 
 the running average m_i = mu m_(i-1) + (1 - mu) grad_i / |grad_i| of the unit gradients
 (``averaged_direction``; garbage updates leave m as it was): the model gradients of successive
 updates are nearly uncorrelated in direction (consecutive steps' cosine -0.03 +- 0.61 over
-the point grid's 28 trust-rule runs), so the average
-keeps what they share. Why usv needs the
+the point grid's 28 trust-rule runs), so the average keeps what they share. Why usv needs the
 normalized, line-searched, decaying step: its model gradients span orders of magnitude between
 updates and cross a ridge of the return, so a fixed beta stalls or zig-zags (measurements in
 docs/notes/learner.md).
