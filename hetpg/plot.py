@@ -470,3 +470,70 @@ def run_policies(path, snapshots=4):
                 for i in rows}
     updates = len(read_metrics(path)["update"]) - 1
     return {"initial": domain.make_policy(), f"update {updates} (final)": final}
+
+
+BASELINE_COLOURS = {"sac-default": "tab:green", "sac-zoo": "tab:olive",
+                    "ppo-default": "tab:purple", "ppo-zoo": "tab:pink"}
+
+
+def rolling_success(distance, radius=10.0, window=20):
+    """Rule (a) of Fig. 2 after each evaluation k >= 1: the median goal distance of
+    evaluations max(1, k - window + 1)..k is within `radius` (NaN at k = 0)."""
+    distance = np.asarray(distance, dtype=np.float64)
+    out = np.full(distance.shape, np.nan)
+    for k in range(1, len(distance)):
+        out[k] = float(np.median(distance[max(1, k - window + 1):k + 1]) <= radius)
+    return out
+
+
+def baselines_figure(curves, radius=10.0, window=20, reference=None, title=None):
+    """Model-free agents against the model-based learner on one domain: the share of trials
+    passing rule (a) (``rolling_success``) against training episodes and against training
+    seconds, and the mean true return (+- one standard error) against training episodes.
+
+    curves: {method: [(episodes, true_return, goal_distance, seconds) per trial, arrays over
+    its evaluations]}; the methods "het" and "gp" are the learner's. Trials of a method are
+    cut to its shortest. reference: the hand-made controller's return (dashed).
+    """
+    if not curves:
+        raise ValueError("curves: expected at least one method")
+    fig, axes = plt.subplots(1, 3, figsize=(16.0, 4.2))
+    shown = []
+    for method in sorted(curves, key=lambda m: (_model_order(m), m)):
+        trials = curves[method]
+        k = min(len(t[0]) for t in trials)
+        episodes = np.asarray(trials[0][0][:k], dtype=np.float64)
+        returns = np.stack([np.asarray(t[1][:k], dtype=np.float64) for t in trials])
+        success = np.stack([rolling_success(t[2][:k], radius, window) for t in trials])
+        seconds = np.nanmean(np.stack([np.asarray(t[3][:k], dtype=np.float64)
+                                       for t in trials]), axis=0)
+        colour = MODEL_COLOURS.get(method) or BASELINE_COLOURS.get(method)
+        label = f"{MODEL_LABELS.get(method, method)} ({len(trials)})"
+        x = episodes[1:]
+        share = success[:, 1:].mean(axis=0)
+        axes[0].plot(x, share, color=colour, label=label, linewidth=1.2)
+        mean, half = np.nanmean(returns, axis=0), band_half_width(returns, "se")
+        axes[1].plot(x, mean[1:], color=colour, label=label, linewidth=1.2)
+        axes[1].fill_between(x, (mean - half)[1:], (mean + half)[1:], color=colour, alpha=0.2,
+                             linewidth=0)
+        shown.append(mean[1:])
+        axes[2].plot(seconds[1:], share, color=colour, label=label, linewidth=1.2)
+    if reference is not None:
+        axes[1].axhline(reference, color="0.3", linestyle="--", linewidth=1.0,
+                        label="hand-made controller")
+        shown.append([reference])
+    _fit_y(axes[1], np.concatenate([np.ravel(v) for v in shown]), "linear")
+    axes[0].set_ylabel(f"share of trials: median of the last {window}\nwithin {radius:g} m")
+    axes[1].set_ylabel("true return, mean ± 1 s.e.")
+    axes[2].set_ylabel(axes[0].get_ylabel())
+    for ax, xlabel in zip(axes, ("training episodes", "training episodes",
+                                 "training seconds (mean over trials; this machine)")):
+        ax.set_xscale("log")
+        ax.set_xlabel(xlabel)
+        ax.grid(alpha=0.3)
+    for ax in (axes[0], axes[2]):
+        ax.set_ylim(-0.03, 1.03)
+    axes[1].legend(loc="best", fontsize="small")
+    fig.suptitle(title or "Model-free baselines")
+    fig.tight_layout()
+    return fig

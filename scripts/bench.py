@@ -525,7 +525,7 @@ def bench_sweep(args):
     from hetpg.experiments import registry
     from hetpg.experiments.base import points_of
 
-    grid = points_of([e for kind in registry.KINDS.values() for e in kind.build(quick=True)])
+    grid = points_of([e for kind in registry.paper_kinds() for e in kind.build(quick=True)])
     # Paper-scale runs here: Fig. 3a model tests 0.14-691 s (median 0.3 s at N = 1), Fig. 2 runs
     # 32-1643 s. A probe sleeps 5 s and sends back a 200-update run's ~100 kB of small files.
     probe_seconds, probes = (1.0, 4) if args.quick else (5.0, 8)

@@ -11,7 +11,7 @@ ROOT = pathlib.Path(__file__).resolve().parent.parent
 BIN = pathlib.Path(sys.executable).parent
 
 
-@pytest.mark.parametrize("name", ["train", "render", "plot", "reproduce"])
+@pytest.mark.parametrize("name", ["train", "render", "plot", "reproduce", "baseline"])
 def test_console_command_is_the_script(name):
     command = shutil.which(f"hetpg-{name}", path=str(BIN)) or shutil.which(f"hetpg-{name}")
     if command is None:

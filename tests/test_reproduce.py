@@ -33,7 +33,7 @@ ROOT = pathlib.Path(__file__).resolve().parent.parent
 
 
 @pytest.mark.parametrize("args, message", [
-    (["fig5"], "argument {fig2,fig2-leverage,fig3a,fig3a-policy,fig3b,fig4,all}: invalid choice: 'fig5'"),
+    (["fig5"], "argument {fig2,fig2-leverage,fig3a,fig3a-policy,fig3b,fig4,baselines,all}: invalid choice: 'fig5'"),
     (["fig2", "--trajectories", "5", "0"],
      "argument --trajectories: expected a positive integer, got 0"),
     (["fig3a", "--trajectories", "x"], "argument --trajectories: expected a positive integer"),
@@ -88,7 +88,8 @@ def test_the_subcommands_come_from_the_registry(monkeypatch, capsys):
         paper=Scale((3,), 1, 2), quick=Scale((1,), 1, 1))
     monkeypatch.setitem(registry.KINDS, "figx", kind)
     p = reproduce.parser()
-    assert "{fig2,fig2-leverage,fig3a,fig3a-policy,fig3b,fig4,figx,all}" in p.format_help()
+    assert ("{fig2,fig2-leverage,fig3a,fig3a-policy,fig3b,fig4,baselines,figx,all}"
+            in p.format_help())
     assert "a kind of this test only" in p.format_help()
     (experiment,) = reproduce.build_experiments(p.parse_args(["figx", "--domain", "usv",
                                                               "--quick"]))
@@ -168,7 +169,7 @@ def test_paper_and_quick_grids():
     assert [p.key for p in fig4.points] == ["fig2-usv/usv-het-n10-t0"]
     quick = registry.get("fig2").build(quick=True)
     assert all(e.name.endswith("-quick") for e in quick)
-    every = [e for kind in registry.KINDS.values() for e in kind.build(quick=True)]
+    every = [e for kind in registry.paper_kinds() for e in kind.build(quick=True)]
     assert len(points_of(every)) == 64  # fig4 shares fig2's runs
     # the other estimator beside Fig. 2: its het runs at N = 10 with fig2's settings otherwise
     leverage = registry.get("fig2-leverage").build()

@@ -23,7 +23,7 @@ import sys
 import threading
 import warnings
 
-from hetpg import checks, cli, sweeps
+from hetpg import baselines, checks, cli, sweeps
 from hetpg.experiments import registry
 from hetpg.experiments.base import points_of
 from hetpg.pg import MODELS
@@ -96,18 +96,29 @@ def parser():
         if len(kind.domains) > 1:
             s.add_argument("--domain", choices=kind.domains, default=None,
                            help="one domain (default: all of them)")
-    sub.add_parser(ALL, parents=[common], help="every experiment",
-                   description="every experiment (with --quick: in minutes)")
+        if "agents" in kind.options:
+            s.add_argument("--agents", nargs="+", choices=baselines.AGENTS, default=None,
+                           metavar="AGENT", help=f"the agents, of {', '.join(baselines.AGENTS)}"
+                           " (default: both)")
+        if "episodes" in kind.options:
+            s.add_argument("--episodes", type=cli.positive_int, default=None,
+                           help="training episodes of each run (default: the grid's; a "
+                                "finished run continues to a larger budget)")
+    paper = ", ".join(kind.name for kind in registry.paper_kinds())
+    sub.add_parser(ALL, parents=[common], help=f"every experiment of the paper ({paper})",
+                   description=f"every experiment of the paper: {paper} (with --quick: in "
+                               "minutes)")
     return p
 
 
 def build_experiments(args):
-    kinds = list(registry.KINDS.values()) if args.figure == ALL else [registry.get(args.figure)]
+    kinds = registry.paper_kinds() if args.figure == ALL else [registry.get(args.figure)]
     built = []
     for kind in kinds:
+        options = {name: getattr(args, name) for name in kind.options}
         built += kind.build(getattr(args, "domain", None), quick=args.quick, trials=args.trials,
                             updates=args.updates, trajectories=args.trajectories,
-                            models=args.models)
+                            models=args.models, **options)
     return built
 
 

@@ -81,6 +81,8 @@ class Kind:
     """
 
     trains = True  # its runs are training runs: U applies
+    paper = True  # one of the paper's experiments (``hetpg-reproduce all`` runs it)
+    options = ()  # further keyword arguments of its build, each a hetpg-reproduce option
     models = MODELS  # the models its grid runs (of hetpg.pg.MODELS; a kind may run fewer)
 
     def __init__(self, name, domains, help):

@@ -3,6 +3,7 @@ help texts, the order of ``all``)."""
 
 from hetpg import checks
 from hetpg.experiments.base import Scale
+from hetpg.experiments.baselines import BUDGETS, LEARNER_N, BaselineFigure
 from hetpg.experiments.model_error import ModelErrorFigure
 from hetpg.experiments.paths import PathsFigure
 from hetpg.experiments.training import TrainingFigure
@@ -44,7 +45,22 @@ FIG4 = PathsFigure(
     "fig4", ("point", "usv"), help="paths as the policy improves", source=FIG2,
     trajectories=10)  # N of the fig2 run whose policies Fig. 4 shows (the paper does not say)
 
-KINDS = {kind.name: kind for kind in (FIG2, FIG2_LEVERAGE, FIG3A, FIG3A_POLICY, FIG3B, FIG4)}
+BASELINES = BaselineFigure(
+    "baselines", ("point", "usv"),
+    help="model-free SAC and PPO (stable-baselines3) at the learner's episode budget and 10x",
+    # Issue 27: 10 seeds to 10x the learner's 2000 training episodes (N = 10 x U = 200), one
+    # evaluation every N episodes as the learner's one per update; the 2000-episode budget is
+    # the same runs' row at 2000 (nothing in either agent's setting depends on the budget).
+    paper=Scale((), 10, None, dict(episodes=max(BUDGETS), eval_every=LEARNER_N)),
+    quick=Scale((), 1, None, dict(episodes=100, eval_every=LEARNER_N)), source=FIG2)
+
+KINDS = {kind.name: kind for kind in (FIG2, FIG2_LEVERAGE, FIG3A, FIG3A_POLICY, FIG3B, FIG4,
+                                      BASELINES)}
+
+
+def paper_kinds():
+    """The kinds of the paper's experiments, in order (``hetpg-reproduce all``)."""
+    return [kind for kind in KINDS.values() if kind.paper]
 
 
 def get(name):

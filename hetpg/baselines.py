@@ -1,0 +1,440 @@
+"""Model-free baselines: stable-baselines3's SAC and PPO on the suite's Gymnasium ids, scored as
+the model-based learner is scored.
+
+    from hetpg import baselines
+    settings = baselines.Settings(domain="point", agent="sac", seed=0, episodes=2000)
+    baselines.train("runs/point-sac-s0", settings)      # resumable: the same call continues
+
+What the agent sees and does (``make_env``): the Gymnasium id of the domain
+(``envs.gym.ENV_IDS``), its observation mapped to the learner's policy input, the observed model
+state minus the goal state (``ObservedState``: the USBL position plus proprioception, exactly
+``hetpg.domains.Domain.observe``; clipped to +-``OBSERVATION_LIMIT``, without which SAC's
+networks turn to NaN on the USBL's far-field noise), and its action scaled to [-1, 1]
+(``gymnasium.wrappers.RescaleAction``, what SB3 expects of a continuous action). Episodes start
+at the paper's fixed start and end truncated at the task's T, as the learner's evaluation
+episodes do; the reward is the environment's own, on the true position.
+
+How it is scored (``evaluate``): after every ``eval_every`` training episodes (default 10, the
+learner's N = 10 per update), one deterministic episode from the fixed start with the
+evaluation seed the learner uses after the same number of updates
+(``hetpg.pg.update_seeds(seed, k).evaluation``), through the learner's own episode loop
+(``hetpg.data.collect``): its true return, final and closest true distance to the goal. Row k
+of metrics.csv (column ``update`` = k) is the evaluation after k * eval_every training
+episodes; row 0 is the untrained agent. The training tables' success rules then apply
+unchanged (``hetpg.experiments.training``).
+
+Settings (``SETTINGS``): "default", the agent's documented defaults; "zoo", the one published
+tuned setting of rl-baselines3-zoo for the task most like ours (a short-horizon continuous
+control task with a dense quadratic cost): SAC's Pendulum-v1 entry (learning rate 1e-3) and
+PPO's Reacher-v2 entry (a reaching task rewarded by the distance to a target; with
+``VecNormalize`` of observations and rewards, as the zoo's ``normalize: true``).
+
+A run directory:
+
+    <run>/config.json     the settings, and the stable-baselines3 and torch versions
+    <run>/metrics.csv     one row per evaluation (``METRIC_COLUMNS``)
+    <run>/checkpoint.pt   the agent's tensors, optimiser states, replay buffer (SAC) and
+                          normalisation statistics, at the end of a training episode
+    <run>/.lock           held by the one process writing the run
+
+The checkpoint is a ``torch.save`` of tensors, numbers and strings only, read back with
+``torch.load(weights_only=True)``, which refuses anything else: like the learner's run
+directories, nothing in it can run code (SB3's own ``save`` pickles objects). A resumed run
+continues from its checkpoint: the agent, its optimisers, its buffer and its counters are
+restored, the random streams are not, so a resumed run is a valid run of the same settings but
+not the bit-for-bit twin of an uninterrupted one (PPO also drops the part of a rollout it had
+collected). Needs the ``baselines`` extra: ``pip install "hetpg[baselines]"``.
+"""
+
+import dataclasses
+import functools
+import io
+import json
+import pathlib
+import time
+
+import numpy as np
+
+from hetpg import checks, domains, files, runs
+from hetpg.data import collect
+from hetpg.pg import _INITIAL_EVALUATION, episode_returns, update_seeds
+
+AGENTS = ("sac", "ppo")
+SETTINGS = ("default", "zoo")
+CONFIG = "config.json"
+METRICS = "metrics.csv"
+CHECKPOINT = "checkpoint.pt"
+LOCK = ".lock"
+FORMAT = "hetpg.baseline"
+VERSION = 1
+METRIC_COLUMNS = ("update", "episodes", "timesteps", "true_return", "final_distance",
+                  "closest_distance", "train_seconds")
+CHECKPOINT_SECONDS = 120.0  # at most this long of training is lost to a kill
+# The agents' inputs are clipped here: far from the beacon the USBL position is noise of sd up to
+# 1e11 m (random actions reach it in 1 of 30 point episodes), which drives SAC's networks to
+# NaN within 20 episodes. 1000 m is 12x the start-to-goal distance (85 m, point and usv); a
+# position that far out is noise either way (point: sd 3e43 m at 1000 m from the beacon).
+OBSERVATION_LIMIT = 1000.0
+DOMAINS = ("point", "usv")  # the AUV has no baseline experiment (issue 27); it runs anyway
+
+# rl-baselines3-zoo's hyperparams/sac.yml and ppo.yml (entries named in the module docstring);
+# "normalize" is the zoo's VecNormalize switch.
+ZOO = {
+    "sac": dict(task="Pendulum-v1", normalize=False, kwargs=dict(learning_rate=1e-3)),
+    "ppo": dict(task="Reacher-v2", normalize=True, kwargs=dict(
+        n_steps=512, batch_size=32, gamma=0.9, learning_rate=0.000104019,
+        ent_coef=7.52585e-08, clip_range=0.3, n_epochs=5, gae_lambda=1.0, max_grad_norm=0.9,
+        vf_coef=0.950368)),
+}
+
+
+class BaselineError(ValueError):
+    """A baseline run directory that cannot be created, resumed or read as asked."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Settings:
+    """One baseline run: `agent` ("sac" or "ppo") with `setting` ("default" or "zoo") on
+    `domain`, seeded `seed`, for `episodes` training episodes, evaluated every `eval_every`."""
+
+    domain: str = "point"
+    agent: str = "sac"
+    setting: str = "default"
+    seed: int = 0
+    episodes: int = 2000
+    eval_every: int = 10
+
+    def __post_init__(self):
+        checks.choice("domain", self.domain, domains.NAMES)
+        checks.choice("agent", self.agent, AGENTS)
+        checks.choice("setting", self.setting, SETTINGS)
+        checks.non_negative_int("seed", self.seed)
+        checks.positive_int("episodes", self.episodes)
+        checks.positive_int("eval_every", self.eval_every)
+        if self.episodes % self.eval_every:
+            raise checks.SettingError(
+                "episodes", f"a multiple of eval_every ({self.eval_every})", self.episodes)
+
+    @property
+    def evaluations(self):
+        """Evaluations after the untrained one."""
+        return self.episodes // self.eval_every
+
+    def same_run(self, other):
+        """Whether `other` is this run to another budget (every setting but `episodes`)."""
+        return all(getattr(self, f.name) == getattr(other, f.name)
+                   for f in dataclasses.fields(self) if f.name != "episodes")
+
+
+def _imports():
+    try:
+        import gymnasium
+        import stable_baselines3
+        import torch
+    except ImportError as error:
+        raise ImportError(f"model-free baselines need stable-baselines3: {error}. Install the "
+                          'baselines extra: pip install "hetpg[baselines]"') from error
+    return gymnasium, stable_baselines3, torch
+
+
+def observed_input(domain, state):
+    """The agent's input: the learner's policy input (observed model state minus the goal
+    state), clipped to +-OBSERVATION_LIMIT, float32."""
+    x = np.asarray(state, dtype=np.float64) - domain.goal_state
+    return np.clip(x, -OBSERVATION_LIMIT, OBSERVATION_LIMIT).astype(np.float32)
+
+
+def make_env(domain_name, seed=None):
+    """The domain's Gymnasium env with the agent's view: ``ObservedState`` then actions in
+    [-1, 1]. `seed`: its first reset's seed (None: unseeded)."""
+    gymnasium, _, _ = _imports()
+    from envs import gym as suite_gym
+
+    domain = domains.get(domain_name)
+
+    class ObservedState(gymnasium.ObservationWrapper):
+        """The suite's dict observation as the learner's policies see it
+        (``observed_input``)."""
+
+        def __init__(self, env):
+            super().__init__(env)
+            self.observation_space = gymnasium.spaces.Box(
+                -OBSERVATION_LIMIT, OBSERVATION_LIMIT, (domain.n_state,), np.float32)
+
+        def observation(self, observation):
+            return observed_input(domain, domain.observe(observation))
+
+    env = gymnasium.make(suite_gym.ENV_IDS[(domain_name, "navigate")])
+    env = gymnasium.wrappers.RescaleAction(ObservedState(env), -1.0, 1.0)
+    if seed is not None:
+        env.reset(seed=seed)
+        env.action_space.seed(seed)
+    return env
+
+
+def make_agent(settings, env_seed=None):
+    """A new SB3 agent for `settings` on its (vectorised, maybe normalised) training env."""
+    _, sb3, torch = _imports()
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    torch.set_num_threads(1)  # one core per run, as the learner's OPENBLAS_NUM_THREADS=1
+    vec = make_vec_env(lambda: make_env(settings.domain), n_envs=1,
+                       seed=settings.seed if env_seed is None else env_seed)
+    kwargs = {}
+    if settings.setting == "zoo":
+        zoo = ZOO[settings.agent]
+        kwargs = dict(zoo["kwargs"])
+        if zoo["normalize"]:
+            vec = VecNormalize(vec, norm_obs=True, norm_reward=True)
+    agent_class = {"sac": sb3.SAC, "ppo": sb3.PPO}[settings.agent]
+    return agent_class("MlpPolicy", vec, seed=settings.seed, device="cpu", verbose=0, **kwargs)
+
+
+class AgentPolicy:
+    """A trained agent as a policy of the learner's episode loop: called on the observed model
+    state, deterministic, in the environment's action units (``low`` and ``high``)."""
+
+    def __init__(self, agent, domain):
+        self.agent, self.domain = agent, domain
+        self.low, self.high = _action_bounds(domain.name)
+        env = agent.get_env()
+        self.normalize = getattr(env, "normalize_obs", None)
+
+    def __call__(self, state):
+        x = observed_input(self.domain, state)
+        if self.normalize is not None:
+            x = self.normalize(x)
+        action, _ = self.agent.predict(x, deterministic=True)
+        action = np.clip(np.asarray(action, dtype=np.float64).reshape(-1), -1.0, 1.0)
+        return self.low + (action + 1.0) * (self.high - self.low) / 2.0
+
+
+@functools.cache
+def _action_bounds(domain_name):
+    spec = domains.get(domain_name).make_env().action_spec()
+    return np.asarray(spec.minimum, np.float64), np.asarray(spec.maximum, np.float64)
+
+
+def evaluate(agent, domain_name, seed, k):
+    """Evaluation `k` of a run seeded `seed`: one deterministic episode from the fixed start,
+    noise seed ``update_seeds(seed, k).evaluation`` (the learner's after k updates: k = 0 uses
+    its initial evaluation's). {true_return, final_distance, closest_distance}."""
+    domain = domains.get(domain_name)
+    eval_seed = update_seeds(seed, _INITIAL_EVALUATION if k == 0 else k - 1).evaluation
+    log = collect(domain.make_env("fixed", eval_seed), domain, AgentPolicy(agent, domain), 1)
+    distance = np.linalg.norm(log.true_next[:, list(domain.position_index)] - domain.goal,
+                              axis=1)
+    return dict(true_return=float(episode_returns(log)[0]),
+                final_distance=float(distance[-1]), closest_distance=float(distance.min()))
+
+
+# -- the checkpoint: tensors, numbers and strings only ------------------------------------------
+
+_BUFFER_FIELDS = ("observations", "next_observations", "actions", "rewards", "dones",
+                  "timeouts")
+
+
+def _state(agent, meta):
+    """What ``_restore`` needs, as a weights-only-loadable dict."""
+    import torch
+
+    state = dict(meta=json.dumps(meta), params=agent.get_parameters(),
+                 num_timesteps=int(agent.num_timesteps), n_updates=int(agent._n_updates))
+    for name in ("log_ent_coef", "ent_coef_tensor"):
+        value = getattr(agent, name, None)
+        if isinstance(value, torch.Tensor):
+            state[name] = value.detach().clone()
+    buffer = getattr(agent, "replay_buffer", None)
+    if buffer is not None:
+        size = buffer.buffer_size if buffer.full else buffer.pos
+        state["buffer"] = {f: torch.from_numpy(np.ascontiguousarray(getattr(buffer, f)[:size]))
+                           for f in _BUFFER_FIELDS if getattr(buffer, f, None) is not None}
+        state["buffer_pos"], state["buffer_full"] = int(buffer.pos), bool(buffer.full)
+    env = agent.get_env()
+    if hasattr(env, "obs_rms"):
+        state["normalize"] = {
+            "obs_mean": torch.from_numpy(np.asarray(env.obs_rms.mean, np.float64)),
+            "obs_var": torch.from_numpy(np.asarray(env.obs_rms.var, np.float64)),
+            "obs_count": float(env.obs_rms.count),
+            "ret_mean": torch.from_numpy(np.asarray(env.ret_rms.mean, np.float64)),
+            "ret_var": torch.from_numpy(np.asarray(env.ret_rms.var, np.float64)),
+            "ret_count": float(env.ret_rms.count)}
+    return state
+
+
+def _restore(agent, state):
+    """Puts a checkpoint's state into a new agent of the same settings."""
+    import torch
+
+    agent.set_parameters(state["params"], exact_match=True, device="cpu")
+    agent.num_timesteps = state["num_timesteps"]
+    agent._n_updates = state["n_updates"]
+    for name in ("log_ent_coef", "ent_coef_tensor"):
+        if name in state:
+            with torch.no_grad():
+                getattr(agent, name).copy_(state[name])
+    if "buffer" in state:
+        buffer = agent.replay_buffer
+        for field, value in state["buffer"].items():
+            getattr(buffer, field)[:len(value)] = value.numpy()
+        buffer.pos, buffer.full = state["buffer_pos"], state["buffer_full"]
+    if "normalize" in state:
+        env, n = agent.get_env(), state["normalize"]
+        env.obs_rms.mean, env.obs_rms.var = n["obs_mean"].numpy(), n["obs_var"].numpy()
+        env.obs_rms.count = n["obs_count"]
+        env.ret_rms.mean, env.ret_rms.var = n["ret_mean"].numpy(), n["ret_var"].numpy()
+        env.ret_rms.count = n["ret_count"]
+
+
+def _save_checkpoint(folder, agent, meta):
+    import torch
+
+    buffer = io.BytesIO()
+    torch.save(_state(agent, meta), buffer)
+    files.write_atomic(folder / CHECKPOINT, lambda f: f.write(buffer.getvalue()), root=folder)
+
+
+def _load_checkpoint(folder):
+    import torch
+
+    path = folder / CHECKPOINT
+    try:
+        state = torch.load(path, weights_only=True, map_location="cpu")
+        meta = json.loads(state["meta"])
+    except Exception as error:  # torch raises many kinds for a damaged or foreign file
+        raise BaselineError(f"{path}: not a baseline checkpoint ({error})") from None
+    return state, meta
+
+
+# -- the run directory ----------------------------------------------------------------------
+
+
+def read_config(folder):
+    """The Settings of run directory `folder` (BaselineError naming the file)."""
+    path = pathlib.Path(folder) / CONFIG
+    try:
+        config = files.read_json(path)
+        if config.get("format") != FORMAT or config.get("version") != VERSION:
+            raise BaselineError(f"{path}: not a baseline run of format {FORMAT!r} version "
+                                f"{VERSION}")
+        return Settings(**config["settings"])
+    except (files.FileFormatError, OSError, KeyError, TypeError, ValueError) as error:
+        if isinstance(error, BaselineError):
+            raise
+        raise BaselineError(f"{path}: {error}") from None
+
+
+def read_metrics(folder):
+    """metrics.csv of run `folder`: column -> float array (hetpg.runs.read_metrics's checks)."""
+    try:
+        return runs.read_metrics(folder)
+    except runs.RunDirectoryError as error:
+        raise BaselineError(str(error)) from None
+
+
+def _config(settings):
+    _, sb3, torch = _imports()
+    return dict(format=FORMAT, version=VERSION, settings=dataclasses.asdict(settings),
+                stable_baselines3=sb3.__version__, torch=torch.__version__)
+
+
+def _write_metrics(folder, rows):
+    files.write_csv(folder / METRICS, rows, root=folder)
+
+
+def train(folder, settings, on_evaluation=None):
+    """Trains (or resumes) the baseline run in `folder` to ``settings.episodes`` training
+    episodes; the metrics rows. A folder with a run of the same settings to another budget is
+    continued (a smaller budget: nothing to do). `on_evaluation(k, total)`: progress."""
+    _, _, _ = _imports()
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    folder = pathlib.Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    lock = runs._Lock(folder)
+    try:
+        rows, state = [], None
+        if (folder / CONFIG).is_file():
+            written = read_config(folder)
+            if not written.same_run(settings):
+                differing = next(f.name for f in dataclasses.fields(settings)
+                                 if getattr(written, f.name) != getattr(settings, f.name))
+                raise BaselineError(
+                    f"{folder / CONFIG}: {differing} is {getattr(written, differing)!r}, not "
+                    f"{getattr(settings, differing)!r}: another run's directory")
+            if (folder / CHECKPOINT).is_file():
+                state, meta = _load_checkpoint(folder)
+                rows = meta["rows"]
+        files.write_json(folder / CONFIG, _config(settings), root=folder)
+        done = rows[-1]["episodes"] if rows else 0
+        if done >= settings.episodes:
+            _write_metrics(folder, rows)
+            return rows
+        # A resumed agent's env starts with another seed: the same stream again would repeat
+        # the episodes already trained on.
+        agent = make_agent(settings, env_seed=settings.seed + 1_000_003 * len(rows))
+        if state is not None:
+            _restore(agent, state)
+        horizon = domains.get(settings.domain).horizon
+        clock = dict(train=rows[-1]["train_seconds"] if rows else 0.0,
+                     since=time.perf_counter(), saved=time.perf_counter())
+
+        def record(k, episodes):
+            clock["train"] += time.perf_counter() - clock["since"]
+            row = dict(update=k, episodes=episodes, timesteps=int(agent.num_timesteps),
+                       **evaluate(agent, settings.domain, settings.seed, k),
+                       train_seconds=clock["train"])
+            rows.append(row)
+            _write_metrics(folder, rows)
+            if on_evaluation is not None:
+                on_evaluation(k, settings.evaluations)
+            clock["since"] = time.perf_counter()
+
+        def checkpoint():
+            _save_checkpoint(folder, agent, dict(rows=rows))
+            clock["saved"] = time.perf_counter()
+
+        if not rows:
+            record(0, 0)
+            checkpoint()
+
+        # SAC stores a step's transition after the callback's step and trains after the
+        # rollout's end: its checkpoint waits for the rollout's end (then it lacks only that
+        # step's gradient step), and its last step is left to learn's own stop. PPO drops a
+        # partial rollout anyway: its checkpoint is taken at once.
+        off_policy = settings.agent == "sac"
+
+        class Evaluations(BaseCallback):
+            episodes, pending = done, False
+
+            def _on_step(self):
+                ended = int(np.sum(self.locals["dones"]))
+                if not ended:
+                    return True
+                self.episodes += ended
+                final = self.episodes >= settings.episodes
+                if self.episodes % settings.eval_every == 0:
+                    record(self.episodes // settings.eval_every, self.episodes)
+                    if not final and time.perf_counter() - clock["saved"] > CHECKPOINT_SECONDS:
+                        if off_policy:
+                            self.pending = True
+                        else:
+                            checkpoint()
+                return off_policy or not final
+
+            def _on_rollout_end(self):
+                if self.pending:
+                    checkpoint()
+                    self.pending = False
+
+        remaining = (settings.episodes - done) * horizon
+        agent.learn(total_timesteps=remaining, callback=Evaluations(),
+                    reset_num_timesteps=False)
+        checkpoint()
+        if rows[-1]["episodes"] < settings.episodes:
+            raise BaselineError(f"{folder}: training stopped at {rows[-1]['episodes']} "
+                                f"episodes of {settings.episodes}")
+        return rows
+    finally:
+        lock.close()

@@ -1,0 +1,236 @@
+"""Model-free baselines (hetpg.baselines, hetpg.experiments.baselines): what the agents see and
+do, the learner's evaluation seeds, real SAC and PPO training, resume, a safe checkpoint, and the
+success rules of the tables on hand-made curves."""
+
+import math
+import pathlib
+
+import numpy as np
+import pytest
+
+from hetpg import baselines, checks, domains
+from hetpg.commands import reproduce
+from hetpg.data import collect
+from hetpg.experiments import registry
+from hetpg.experiments.baselines import _episodes_to_majority, _judge, budgets
+from hetpg.pg import Config, Trainer, update_seeds
+
+torch = pytest.importorskip("torch", reason="the baselines extra is not installed")
+pytest.importorskip("stable_baselines3", reason="the baselines extra is not installed")
+pytest.importorskip("shimmy", reason="the gym extra is not installed")
+
+
+@pytest.mark.parametrize("kwargs, name", [
+    (dict(agent="dqn"), "agent"), (dict(setting="tuned"), "setting"),
+    (dict(domain="boat"), "domain"), (dict(episodes=0), "episodes"),
+    (dict(episodes=25), "episodes"), (dict(seed=-1), "seed"), (dict(eval_every=0), "eval_every")])
+def test_settings_refuse_bad_values_by_name(kwargs, name):
+    with pytest.raises(checks.SettingError) as error:
+        baselines.Settings(**kwargs)
+    assert error.value.name == name
+
+
+@pytest.mark.parametrize("domain_name", ["point", "usv"])
+def test_the_agent_sees_the_learners_policy_input_and_acts_in_minus_one_to_one(domain_name):
+    domain = domains.get(domain_name)
+    env = baselines.make_env(domain_name)
+    observation, _ = env.reset(seed=3)
+    suite = env.unwrapped._env  # the dm_control environment under shimmy
+    state = domain.observe(suite._task.get_observation(suite.physics))
+    np.testing.assert_allclose(observation, (state - domain.goal_state).astype(np.float32))
+    assert env.observation_space.shape == (domain.n_state,)
+    np.testing.assert_array_equal(env.action_space.low, -1.0)
+    np.testing.assert_array_equal(env.action_space.high, 1.0)
+    # +1 is the top of the task's action range, -1 its bottom
+    spec = domain.make_env().action_spec()
+    low, high = baselines._action_bounds(domain_name)
+    np.testing.assert_array_equal(low, spec.minimum)
+    np.testing.assert_array_equal(high, spec.maximum)
+
+
+def test_far_field_observations_are_clipped():
+    domain = domains.get("point")
+    far = np.array([1e12, 0.0, -1e30, 5.0])
+    x = baselines.observed_input(domain, far + domain.goal_state)
+    np.testing.assert_array_equal(x, [baselines.OBSERVATION_LIMIT, 0.0,
+                                      -baselines.OBSERVATION_LIMIT, 5.0])
+
+
+class _Constant:
+    """An agent stub whose deterministic action is a constant in [-1, 1]."""
+
+    def __init__(self, action):
+        self.action = np.asarray(action, dtype=np.float32)
+
+    def predict(self, observation, deterministic=False):
+        assert deterministic
+        return self.action, None
+
+    def get_env(self):
+        return None
+
+
+@pytest.mark.parametrize("k", [0, 1, 7])
+def test_evaluation_k_is_the_learners_evaluation_after_k_updates(k):
+    """The same episode as the learner's evaluation (same seed, same loop) of the same
+    policy: a constant action, here 0.5 of the way from the middle to the top."""
+    domain = domains.get("point")
+    result = baselines.evaluate(_Constant([0.5, -0.25]), "point", seed=4, k=k)
+    trainer = Trainer(Config(domain="point", seed=4))
+
+    class Fixed:
+        low, high = np.array([-10.0, -10.0]), np.array([10.0, 10.0])
+
+        def __call__(self, state):
+            return np.array([5.0, -2.5])
+
+    seed = (update_seeds(4, 2**32 - 1) if k == 0 else update_seeds(4, k - 1)).evaluation
+    true_return, log = trainer.evaluate(Fixed(), seed)
+    final, closest = trainer.goal_distances(log)
+    assert result == pytest.approx(dict(true_return=true_return, final_distance=final,
+                                        closest_distance=closest), rel=1e-12)
+
+
+@pytest.mark.parametrize("agent", baselines.AGENTS)
+def test_a_few_hundred_steps_of_each_agent_then_a_resume_to_a_larger_budget(tmp_path, agent):
+    folder = tmp_path / agent
+    settings = baselines.Settings(domain="point", agent=agent, seed=1, episodes=20)
+    rows = baselines.train(folder, settings)
+    horizon = domains.get("point").horizon
+    assert [r["update"] for r in rows] == [0, 1, 2]
+    assert [r["episodes"] for r in rows] == [0, 10, 20]
+    assert [r["timesteps"] for r in rows] == [0, 10 * horizon, 20 * horizon]
+    assert all(math.isfinite(r["true_return"]) and r["true_return"] < 0 for r in rows)
+    metrics = baselines.read_metrics(folder)
+    np.testing.assert_array_equal(metrics["episodes"], [0, 10, 20])
+    assert baselines.read_config(folder) == settings
+    # the checkpoint holds tensors and plain values only
+    state = torch.load(folder / baselines.CHECKPOINT, weights_only=True)
+    assert state["num_timesteps"] == 20 * horizon
+    if agent == "sac":
+        assert state["buffer"]["observations"].shape[0] == 20 * horizon
+    # the same call again does nothing; a larger budget continues the run
+    assert baselines.train(folder, settings) == rows
+    more = baselines.train(folder, baselines.Settings(domain="point", agent=agent, seed=1,
+                                                      episodes=30))
+    assert more[:3] == rows
+    assert more[3]["episodes"] == 30 and more[3]["timesteps"] == 30 * horizon
+    assert more[3]["train_seconds"] >= rows[2]["train_seconds"]
+
+
+def test_an_interrupted_run_resumes_from_its_last_checkpoint(tmp_path, monkeypatch):
+    monkeypatch.setattr(baselines, "CHECKPOINT_SECONDS", 0.0)  # a checkpoint per evaluation
+    settings = baselines.Settings(domain="point", agent="ppo", seed=2, episodes=40)
+
+    def stop(k, total):
+        if k == 2:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        baselines.train(tmp_path, settings, on_evaluation=stop)
+    assert len(baselines.read_metrics(tmp_path)["update"]) == 3
+    rows = baselines.train(tmp_path, settings)
+    assert [r["episodes"] for r in rows] == [0, 10, 20, 30, 40]
+
+
+def test_another_runs_directory_and_a_foreign_checkpoint_are_refused(tmp_path):
+    baselines.train(tmp_path, baselines.Settings(agent="ppo", seed=0, episodes=10))
+    with pytest.raises(baselines.BaselineError, match="seed is 0, not 1"):
+        baselines.train(tmp_path, baselines.Settings(agent="ppo", seed=1, episodes=10))
+
+    # a pickle that would run code when loaded without weights_only
+    class Payload:
+        def __reduce__(self):
+            return (pathlib.Path(tmp_path / "ran").touch, ())
+
+    torch.save({"meta": "{}", "x": Payload()}, tmp_path / baselines.CHECKPOINT)
+    with pytest.raises(baselines.BaselineError, match="not a baseline checkpoint"):
+        baselines.train(tmp_path, baselines.Settings(agent="ppo", seed=0, episodes=20))
+    assert not (tmp_path / "ran").exists()
+
+
+def _trial(distances, returns=None):
+    distances = np.asarray(distances, dtype=np.float64)
+    k = len(distances)
+    return dict(run="r", episodes=np.arange(k) * 10.0, distance=distances,
+                true_return=np.full(k, -2000.0) if returns is None else returns,
+                seconds=np.arange(k, dtype=np.float64))
+
+
+def test_the_tables_success_rules_and_episodes_to_most_seeds():
+    # trial i is 50 m off until evaluation 10 i and 1 m off from evaluation 10 i + 1 on (61
+    # evaluations: 600 training episodes). Rule (a) at evaluation k reads evaluations
+    # k - 19..k; numpy's median of 20 is the mean of the 10th and 11th smallest, so it is
+    # within 10 m once 11 of the 20 are.
+    trials = [_trial([50.0] * (10 * i + 1) + [1.0] * (60 - 10 * i)) for i in range(5)]
+    judged = [_judge(t, 600, reference=-1760.0) for t in trials]
+    assert [j["a"] for j in judged] == [True] * 5  # evaluations 41..60: all within
+    assert [j["b"] for j in judged] == [True] * 5
+    assert all(j["c"] is False for j in judged)  # -2000 < -1760 - 0.05 * 1760
+    # at 300 episodes (k = 30, evaluations 11..30): trials 0 and 1 have all 20 within,
+    # trial 2 only 21..30, 10 of 20 (median (1 + 50) / 2)
+    assert [_judge(t, 300, reference=None)["a"] for t in trials] == [True, True] + [False] * 3
+    # a majority (3 of 5) needs trial 2: 11 within means k - 20 >= 11, k = 31
+    assert _episodes_to_majority(trials, 600) == 310.0
+    assert math.isnan(_episodes_to_majority(trials, 300))
+
+
+def test_budgets_and_the_reproduce_options(capsys):
+    (experiment,) = registry.BASELINES.build("point")
+    assert budgets(experiment) == (2000, 20000)
+    assert len(experiment.points) == 2 * 2 * 10
+    assert {p.settings["episodes"] for p in experiment.points} == {20000}
+    (ppo,) = registry.BASELINES.build("usv", agents=["ppo"], episodes=2000, trials=3)
+    assert [p.name for p in ppo.points][:4] == ["usv-ppo-default-s0", "usv-ppo-default-s1",
+                                               "usv-ppo-default-s2", "usv-ppo-zoo-s0"]
+    assert registry.BASELINES not in registry.paper_kinds()
+    for argv, message in [(["baselines", "--models", "het"], "argument --models"),
+                          (["baselines", "--updates", "5"], "argument --updates"),
+                          (["baselines", "--episodes", "25"], "argument --episodes: expected "
+                           "a multiple of eval_every (10)"),
+                          (["baselines", "--agents", "dqn"], "invalid choice: 'dqn'")]:
+        with pytest.raises(SystemExit):
+            reproduce.main([*argv, "--aggregate-only"])
+        assert message in capsys.readouterr().err
+
+
+def test_the_command_trains_reports_and_refuses_bad_input_by_option(tmp_path, capsys):
+    from hetpg.commands import baseline
+
+    out = tmp_path / "run"
+    assert baseline.main(["--out", str(out), "--agent", "ppo", "--episodes", "10"]) == 0
+    assert "after 10 training episodes" in capsys.readouterr().out
+    assert baselines.read_config(out).episodes == 10
+    for argv, message in [(["--episodes", "15"], "argument --episodes: expected a multiple of "
+                           "eval_every (10), got 15"),
+                          (["--seed", "-2"], "argument --seed: expected an integer >= 0"),
+                          (["--agent", "ppo", "--seed", "3", "--episodes", "20"],
+                           "seed is 0, not 3")]:
+        with pytest.raises(SystemExit):
+            baseline.main(["--out", str(out), *argv])
+        assert message in capsys.readouterr().err
+
+
+def test_rolling_success_is_rule_a_after_each_evaluation():
+    from hetpg.plot import rolling_success
+
+    distance = [99.0, 50.0, 1.0, 1.0, 50.0, 50.0, 50.0]
+    # k = 1: [50]; 2: [50, 1] median 25.5; 3: [50, 1, 1] -> 1; with window 3: k = 4 [1, 1, 50]
+    # -> 1, k = 5 [1, 50, 50] -> 50
+    np.testing.assert_array_equal(rolling_success(distance, radius=10.0, window=3),
+                                  [np.nan, 0, 0, 1, 1, 0, 0])
+
+
+def test_the_sweep_writes_tables_and_figure(tmp_path, capsys):
+    results = tmp_path / "results"
+    assert reproduce.main(["baselines", "--quick", "--domain", "point", "--agents", "ppo",
+                           "--episodes", "20", "--workers", "1", "--no-progress",
+                           "--results", str(results), "--work", str(tmp_path / "runs"),
+                           "--markdown"]) == 0
+    out = capsys.readouterr().out
+    assert "| ppo-default | 20 | 1 |" in out and "| ppo-zoo | 20 | 1 |" in out
+    assert (results / "baselines-point-quick.png").stat().st_size > 10_000
+    rows = (results / "baselines-point-quick-trials.csv").read_text().splitlines()
+    # judged at 10 and 20 episodes (a tenth of the budget and the budget) and at the quick
+    # grid's 100, which these runs have not reached
+    assert rows[0].startswith("run,method,budget_episodes") and len(rows) == 1 + 2 * 2
