@@ -10,7 +10,6 @@ import pytest
 
 from hetpg import baselines, checks, domains
 from hetpg.commands import reproduce
-from hetpg.data import collect
 from hetpg.experiments import registry
 from hetpg.experiments.baselines import _episodes_to_majority, _judge, budgets
 from hetpg.pg import Config, Trainer, update_seeds
@@ -74,7 +73,6 @@ class _Constant:
 def test_evaluation_k_is_the_learners_evaluation_after_k_updates(k):
     """The same episode as the learner's evaluation (same seed, same loop) of the same
     policy: a constant action, here 0.5 of the way from the middle to the top."""
-    domain = domains.get("point")
     result = baselines.evaluate(_Constant([0.5, -0.25]), "point", seed=4, k=k)
     trainer = Trainer(Config(domain="point", seed=4))
 

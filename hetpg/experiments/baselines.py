@@ -27,7 +27,8 @@ from hetpg import baselines, checks, plot, runs, sweeps
 from hetpg.experiments import training
 from hetpg.experiments.base import MAX_TRIALS, Experiment, Kind
 from hetpg.experiments.reference import reference_return
-from hetpg.experiments.tables import finished, markdown_table, mean_and_se, number, read_table
+from hetpg.experiments.tables import (count_of, finished, markdown_table, mean_and_se, mean_se,
+                                      number)
 
 LEARNER_N = 10  # fig2's runs that share the baselines' budget: N = 10 trajectories per update
 BUDGETS = (2000, 20000)  # training episodes: the learner's own (N = 10 x U = 200) and 10x
@@ -260,12 +261,10 @@ class BaselineFigure(Kind):
              "(c) return within 5 %", "median of the last 20 [m], median",
              "episodes until (a) holds in most trials", "training s, mean"],
             [[r["method"], r["budget_episodes"], r["trials"],
-              number(r["final_return_mean"], "{:.0f}") + (
-                  "" if r["final_return_se"] in ("", None)
-                  else " ± " + number(r["final_return_se"], "{:.0f}")),
-              _count(r["success_median_share"], r["trials"]),
-              _count(r["success_within_share"], r["trials"]),
-              _count(r["success_return_share"], r["trials"]),
+              mean_se(r["final_return_mean"], r["final_return_se"], "{:.0f}"),
+              count_of(r["success_median_share"], r["trials"]),
+              count_of(r["success_within_share"], r["trials"]),
+              count_of(r["success_return_share"], r["trials"]),
               number(r["last_median_distance_median"], "{:.1f}"),
               number(r["episodes_to_majority"], "{:.0f}"),
               number(r["wall_seconds_mean"], "{:.0f}")] for r in rows])
@@ -281,10 +280,6 @@ def budgets(experiment):
         tenth = s.episodes // 10 - (s.episodes // 10) % s.eval_every
         out |= {b for b in (tenth, s.episodes) if b > 0}
     return tuple(sorted(out))
-
-
-def _count(share, n):
-    return "-" if share in ("", None) else f"{round(float(share) * int(n))} / {n}"
 
 
 def _index_at(trial, budget):
