@@ -568,10 +568,60 @@ def bench_sweep(args):
         _table(f"sweep: {title}", columns, rows)
 
 
+def bench_baselines(args):
+    """Seconds per training episode: the model-based learner (one warm Alg. 2 update at the
+    domain's N, divided by N) and stable-baselines3's SAC and PPO with their defaults
+    (hetpg.baselines), against a raw episode of the same Gymnasium env under random actions.
+    Issue 27's question "how much does the model save?" is in episodes; this is the other
+    side, what each costs per episode on this machine."""
+    from hetpg import baselines, domains
+    from hetpg.pg import Config, Trainer
+
+    try:
+        baselines._imports()
+        agents = baselines.AGENTS
+    except ImportError as error:
+        print(f"baselines: SAC and PPO left out: {error}")
+        agents = ()
+    rows = []
+    for name in ("point", "usv"):
+        horizon = domains.get(name).horizon
+        env = baselines.make_env(name, seed=0)
+
+        def raw_episode():
+            env.reset()
+            for _ in range(horizon):
+                env.step(env.action_space.sample())
+        raw = 1.0 / _rate(raw_episode, 0.5 if args.quick else 2.0)
+        cases = []
+        for model in ("het", "gp"):
+            trainer = Trainer(Config(domain=name, model=model, updates=3))
+            for _ in range(1 if args.quick else 2):  # the last one warm-started
+                row, _ = trainer.step()
+            cases.append((f"learner, {model}", (row["collect_time"] + row["fit_time"]
+                                                 + row["gradient_time"])
+                          / trainer.config.trajectories))
+        episodes = 10 if args.quick else 40
+        for agent_name in agents:
+            agent = baselines.make_agent(baselines.Settings(domain=name, agent=agent_name))
+            agent.learn(10 * horizon)  # past SAC's 100 random steps before learning
+            t0 = time.perf_counter()
+            # PPO trains once per 2048 steps: whole rollouts, so that its training counts
+            steps = episodes * horizon if agent_name == "sac" else 2 * agent.n_steps
+            agent.learn(steps, reset_num_timesteps=False)
+            cases.append((f"{agent_name}, default", (time.perf_counter() - t0) * horizon / steps))
+        for label, seconds in cases:
+            rows.append([name, label, seconds, seconds / raw, raw])
+    _table("baselines: seconds per training episode (learner: its 2nd update / N, early: a fit "
+           "grows with the data kept; SAC, PPO: "
+           "stable-baselines3 defaults, torch 1 thread) against a raw Gymnasium episode",
+           ["domain", "method", "s/episode", "x raw episode", "raw episode s"], rows)
+
+
 SECTIONS = {"gp": bench_gp, "hetgp": bench_hetgp, "calibration": bench_calibration,
             "predict": bench_predict,
             "suite": bench_suite, "rollout": bench_rollout, "update": bench_update,
-            "render": bench_render, "sweep": bench_sweep}
+            "render": bench_render, "sweep": bench_sweep, "baselines": bench_baselines}
 
 
 def main(argv=None):
