@@ -42,16 +42,18 @@ import numpy as np
 from hetpg import checks
 from hetpg import domains as domains_lib
 from hetpg.data import TARGETS, Transitions, collect, next_state_from_target
-from hetpg.gp import (ESTIMATORS, GP, H_OPTIMIZE, PAPER, SEARCHES, ConvergenceWarning,
+from hetpg.gp import (ESTIMATORS, GP, H_OPTIMIZE, LEVERAGE, SEARCHES, ConvergenceWarning,
                       HeteroscedasticGP)
 from hetpg.rollout import MODES, check_mode, rollout_returns
 
 MODELS = ("het", "gp")
 SCHEDULES = ("fixed", "robbins-monro")
 STEP_RULES = ("capped", "normalized", "trust")
-LEARNER_ESTIMATOR = PAPER
-"""The learner's E-step estimator (the model's own default is the calibrated "leverage"; the
-learner keeps Alg. 1's, which the README's learning results were measured with)."""
+LEARNER_ESTIMATOR = LEVERAGE
+"""The learner's E-step estimator: the calibrated "leverage", the model's own default, chosen
+by the Fig. 2 grid at N = 10 (issue 25; docs/notes/learner.md, "The estimator, chosen by the
+grid"). Every run's config.json names its estimator; one written before the setting existed
+reads as "paper" (hetpg.run_files.LEGACY_SETTINGS)."""
 
 
 def central_difference_gradient(evaluate, theta, dtheta):

@@ -423,13 +423,18 @@ def _model_arrays(archive, config, shape, data_rows):
         raise RunDirectoryError(f"{archive.path}: the model arrays disagree on n")
     # A fit keeps its hyperparameters inside the box it searches (hetpg.gp.box); outside it a
     # finite value can still overflow the kernel (exp(1e308)).
+    # With estimator "leverage" the h-process's last entry is not searched: it records the log
+    # root mean square of z's known noise (hetpg.gp.estimators.Leverage.fit_h), which is large
+    # on an output with almost no noise, and nothing computes with it; it is only finite.
     boxes = ({"hyperparameters": box.bounds(d, True)} if name == "GP" else
              {"f_hyperparameters": box.bounds(d, False),
               "h_hyperparameters": box.bounds(d, True, box.LOG_H_NOISE_BOUNDS)})
+    if name != "GP" and config.estimator == gp.LEVERAGE:
+        boxes["h_hyperparameters"] = box.bounds(d, False) + [(-np.inf, np.inf)]
     for key, bounds in boxes.items():
         low, high = np.array(bounds).T
         values = arrays[key]
-        if not np.all((values >= low - 1e-9) & (values <= high + 1e-9)):
+        if not np.all(np.isfinite(values) & (values >= low - 1e-9) & (values <= high + 1e-9)):
             raise RunDirectoryError(f"{archive.path}: model:{key} lies outside the box a fit "
                                     f"searches (hetpg.gp.box; values from {values.min():.3g} "
                                     f"to {values.max():.3g})")

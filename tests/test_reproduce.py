@@ -33,7 +33,7 @@ ROOT = pathlib.Path(__file__).resolve().parent.parent
 
 
 @pytest.mark.parametrize("args, message", [
-    (["fig5"], "argument {fig2,fig2-leverage,fig3a,fig3a-policy,fig3b,fig4,baselines,all}: invalid choice: 'fig5'"),
+    (["fig5"], "argument {fig2,fig2-paper,fig3a,fig3a-policy,fig3b,fig4,baselines,all}: invalid choice: 'fig5'"),
     (["fig2", "--trajectories", "5", "0"],
      "argument --trajectories: expected a positive integer, got 0"),
     (["fig3a", "--trajectories", "x"], "argument --trajectories: expected a positive integer"),
@@ -88,7 +88,7 @@ def test_the_subcommands_come_from_the_registry(monkeypatch, capsys):
         paper=Scale((3,), 1, 2), quick=Scale((1,), 1, 1))
     monkeypatch.setitem(registry.KINDS, "figx", kind)
     p = reproduce.parser()
-    assert ("{fig2,fig2-leverage,fig3a,fig3a-policy,fig3b,fig4,baselines,figx,all}"
+    assert ("{fig2,fig2-paper,fig3a,fig3a-policy,fig3b,fig4,baselines,figx,all}"
             in p.format_help())
     assert "a kind of this test only" in p.format_help()
     (experiment,) = reproduce.build_experiments(p.parse_args(["figx", "--domain", "usv",
@@ -103,7 +103,7 @@ def test_the_subcommands_come_from_the_registry(monkeypatch, capsys):
     text = " ".join(capsys.readouterr().out.split())
     assert "a kind of this test only. The paper's grid: N = 3; 1 trials; U = 2 (--quick: N = 1; " \
            "1 trials; U = 1)." in text
-    assert "U of the training runs (fig2, fig2-leverage, fig3b, fig4, figx)" in text
+    assert "U of the training runs (fig2, fig2-paper, fig3b, fig4, figx)" in text
     with pytest.raises(SystemExit):
         p.parse_args(["figx", "--domain", "auv"])
     assert "argument --domain: invalid choice: 'auv'" in capsys.readouterr().err
@@ -172,14 +172,14 @@ def test_paper_and_quick_grids():
     every = [e for kind in registry.paper_kinds() for e in kind.build(quick=True)]
     assert len(points_of(every)) == 64  # fig4 shares fig2's runs
     # the other estimator beside Fig. 2: its het runs at N = 10 with fig2's settings otherwise
-    leverage = registry.get("fig2-leverage").build()
-    assert [e.name for e in leverage] == ["fig2-leverage-point", "fig2-leverage-usv"]
-    assert [p.key for p in leverage[1].points] == [
-        f"fig2-leverage-usv/usv-het-n10-t{t}" for t in range(10)]
-    assert leverage[0].points[3].settings == dict(domain="point", model="het", trajectories=10,
-                                                 seed=3, updates=200, estimator="leverage")
+    other = registry.get("fig2-paper").build()
+    assert [e.name for e in other] == ["fig2-paper-point", "fig2-paper-usv"]
+    assert [p.key for p in other[1].points] == [
+        f"fig2-paper-usv/usv-het-n10-t{t}" for t in range(10)]
+    assert other[0].points[3].settings == dict(domain="point", model="het", trajectories=10,
+                                              seed=3, updates=200, estimator="paper")
     with pytest.raises(ValueError, match="models: expected one of \\('het',\\)"):
-        registry.get("fig2-leverage").build(models=["gp"])
+        registry.get("fig2-paper").build(models=["gp"])
     (policy,) = registry.get("fig3a-policy").build()
     assert len(policy.points) == 2 * 20 * 10 and policy.name == "fig3a-policy-point"
     assert policy.points[0].settings == dict(

@@ -16,8 +16,7 @@ import numpy as np
 
 from hetpg import checks, domains
 from hetpg.data import Transitions, collect, next_state_from_target
-from hetpg.gp import GP, ConvergenceWarning, HeteroscedasticGP
-from hetpg.pg import LEARNER_ESTIMATOR
+from hetpg.gp import GP, PAPER, ConvergenceWarning, HeteroscedasticGP
 
 
 class UniformActions:
@@ -113,11 +112,12 @@ def no_change_errors(domain, seed, horizon=20, test=None, actions="uniform"):
 
 
 def model_test(domain, model, trajectories, seed, horizon=20, tol=1e-4, max_iter=1000,
-               n_samples=100, estimator=LEARNER_ESTIMATOR, actions="uniform"):
+               n_samples=100, estimator=PAPER, actions="uniform"):
     """Sec. 3.2 for one (domain, model, N, trial): fit on N random-policy trajectories of
     `horizon` steps, test on a fresh one (``trajectory_errors``). A JSON-ready dict (its
     file's format and settings are the task's: ``hetpg.experiments.tasks.ModelErrorTask``).
-    estimator: the HeteroscedasticGP's (default Alg. 1 as the paper writes it); actions: the
+    estimator: the HeteroscedasticGP's (default "paper": Alg. 1 as Sec. 3.2 fits it, whatever
+    the learner's estimator; Fig. 3a's committed tests were run with it); actions: the
     reading of "random policy" (``ACTIONS``)."""
     spec = domains.get(domain)
     train = random_policy_data(spec, trajectories, seed, horizon, stream=0, actions=actions)

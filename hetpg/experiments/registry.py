@@ -11,13 +11,14 @@ from hetpg.experiments.training import TrainingFigure
 FIG2 = TrainingFigure(
     "fig2", ("point", "usv"), help="learning curves of point and usv",
     paper=Scale((5, 10, 20), 10, 200), quick=Scale((2,), 2, 3, dict(n_samples=10, max_iter=2)))
-FIG2_LEVERAGE = TrainingFigure(
-    "fig2-leverage", ("point", "usv"),
-    help="fig2's heteroscedastic runs at N = 10 with the other E-step estimator (leverage)",
-    # Issue 25: the learner's estimator ("paper", Alg. 1) is chosen by the grid, the other one
-    # run at N = 10 beside it; the rest of the configuration is fig2's.
-    paper=Scale((10,), 10, 200, dict(estimator="leverage")),
-    quick=Scale((2,), 2, 3, dict(estimator="leverage", n_samples=10, max_iter=2)),
+FIG2_PAPER = TrainingFigure(
+    "fig2-paper", ("point", "usv"),
+    help="fig2's heteroscedastic runs at N = 10 with the other E-step estimator (Alg. 1's)",
+    # Issue 25: the learner's estimator ("leverage") was chosen by the grid at N = 10; the
+    # other one, Alg. 1 as the paper writes it, runs at N = 10 beside it with fig2's
+    # configuration otherwise.
+    paper=Scale((10,), 10, 200, dict(estimator="paper")),
+    quick=Scale((2,), 2, 3, dict(estimator="paper", n_samples=10, max_iter=2)),
     models=("het",))  # the standard GP has no E step
 FIG3A = ModelErrorFigure(
     "fig3a", ("point", "usv", "auv"), help="model error against N (Sec. 3.2)",
@@ -54,7 +55,7 @@ BASELINES = BaselineFigure(
     paper=Scale((), 10, None, dict(episodes=max(BUDGETS), eval_every=LEARNER_N)),
     quick=Scale((), 1, None, dict(episodes=100, eval_every=LEARNER_N)), source=FIG2)
 
-KINDS = {kind.name: kind for kind in (FIG2, FIG2_LEVERAGE, FIG3A, FIG3A_POLICY, FIG3B, FIG4,
+KINDS = {kind.name: kind for kind in (FIG2, FIG2_PAPER, FIG3A, FIG3A_POLICY, FIG3B, FIG4,
                                       BASELINES)}
 
 

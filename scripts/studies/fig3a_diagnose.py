@@ -31,8 +31,7 @@ from envs import common  # noqa: E402
 from hetpg import domains  # noqa: E402
 from hetpg.experiments.model_test import (horizontal, random_policy_data,  # noqa: E402
                                           trajectory_errors)
-from hetpg.gp import GP, HeteroscedasticGP  # noqa: E402
-from hetpg.pg import LEARNER_ESTIMATOR  # noqa: E402
+from hetpg.gp import GP, PAPER, HeteroscedasticGP  # noqa: E402
 
 
 def parser():
@@ -83,7 +82,7 @@ def main(argv=None):
     warnings.simplefilter("ignore")
     models = (("gp", GP(seed=model_seed(t))),
               ("het", HeteroscedasticGP(tol=1e-4, max_iter=1000, n_samples=100,
-                                        seed=model_seed(t), estimator=LEARNER_ESTIMATOR)))
+                                        seed=model_seed(t), estimator=PAPER)))
     for name, model in models:
         start = time.perf_counter()
         model.fit(X, Y)
