@@ -74,3 +74,12 @@ def choice(name, value, choices):
     if value not in choices:
         raise SettingError(name, f"one of {tuple(choices)}", value)
     return value
+
+
+def known_settings(settings, names, expected):
+    """`settings` (a dict) when each of its keys is one of `names`; else SettingError naming the
+    first unknown key (in sorted order), expected: `expected` ("a hetpg.pg.Config setting")."""
+    unknown = sorted(set(settings) - set(names))
+    if unknown:
+        raise SettingError(unknown[0], expected, settings[unknown[0]])
+    return settings

@@ -42,11 +42,8 @@ class BaselineTask:
 
     @staticmethod
     def settings(settings):
-        unknown = sorted(set(settings) - {f.name for f in dataclasses.fields(
-            baselines.Settings)})
-        if unknown:
-            raise checks.SettingError(unknown[0], "a hetpg.baselines.Settings setting",
-                                      settings[unknown[0]])
+        checks.known_settings(settings, [f.name for f in dataclasses.fields(baselines.Settings)],
+                              "a hetpg.baselines.Settings setting")
         return baselines.Settings(**settings)
 
     @classmethod

@@ -23,10 +23,8 @@ class TrainTask:
 
     @staticmethod
     def config(settings):
-        unknown = sorted(set(settings) - {f.name for f in dataclasses.fields(Config)})
-        if unknown:
-            raise checks.SettingError(unknown[0], "a hetpg.pg.Config setting",
-                                      settings[unknown[0]])
+        checks.known_settings(settings, [f.name for f in dataclasses.fields(Config)],
+                              "a hetpg.pg.Config setting")
         return Config(**settings).resolved()
 
     @classmethod
@@ -143,10 +141,7 @@ class ModelErrorTask:
 
     @staticmethod
     def check(settings):
-        unknown = sorted(set(settings) - set(_MODEL_TEST_CHECKS))
-        if unknown:
-            raise checks.SettingError(unknown[0], f"one of {sorted(_MODEL_TEST_CHECKS)}",
-                                      settings[unknown[0]])
+        checks.known_settings(settings, _MODEL_TEST_CHECKS, f"one of {sorted(_MODEL_TEST_CHECKS)}")
         for name, check in _MODEL_TEST_CHECKS.items():
             if name in settings:
                 check(name, settings[name])
