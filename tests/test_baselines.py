@@ -4,6 +4,7 @@ success rules of the tables on hand-made curves."""
 
 import math
 import pathlib
+import warnings
 
 import numpy as np
 import pytest
@@ -232,3 +233,14 @@ def test_the_sweep_writes_tables_and_figure(tmp_path, capsys):
     # judged at 10 and 20 episodes (a tenth of the budget and the budget) and at the quick
     # grid's 100, which these runs have not reached
     assert rows[0].startswith("run,method,budget_episodes") and len(rows) == 1 + 2 * 2
+
+
+@pytest.mark.parametrize("domain_name", ["point", "usv"])
+def test_stable_baselines3s_env_checker_passes(domain_name):
+    from stable_baselines3.common.env_checker import check_env
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        check_env(baselines.make_env(domain_name))
+    # its one remark: the suite's actions are float64, which SB3 casts
+    assert [str(w.message) for w in caught if "float32" not in str(w.message)] == []
