@@ -489,7 +489,8 @@ def rolling_success(distance, radius=10.0, window=20):
 def baselines_figure(curves, radius=10.0, window=20, reference=None, title=None):
     """Model-free agents against the model-based learner on one domain: the share of trials
     passing rule (a) (``rolling_success``) against training episodes and against training
-    seconds, and the mean true return (+- one standard error) against training episodes.
+    seconds, and the mean cost, -true return (+- one standard error, log scale), against
+    training episodes.
 
     curves: {method: [(episodes, true_return, goal_distance, seconds) per trial, arrays over
     its evaluations]}; the methods "het" and "gp" are the learner's. Trials of a method are
@@ -512,19 +513,21 @@ def baselines_figure(curves, radius=10.0, window=20, reference=None, title=None)
         x = episodes[1:]
         share = success[:, 1:].mean(axis=0)
         axes[0].plot(x, share, color=colour, label=label, linewidth=1.2)
-        mean, half = np.nanmean(returns, axis=0), band_half_width(returns, "se")
-        axes[1].plot(x, mean[1:], color=colour, label=label, linewidth=1.2)
-        axes[1].fill_between(x, (mean - half)[1:], (mean + half)[1:], color=colour, alpha=0.2,
+        cost, half = -np.nanmean(returns, axis=0), band_half_width(returns, "se")
+        axes[1].plot(x, cost[1:], color=colour, label=label, linewidth=1.2)
+        low = np.where(cost - half > 0, cost - half, np.nan)  # the band cut where it crosses 0
+        axes[1].fill_between(x, low[1:], (cost + half)[1:], color=colour, alpha=0.2,
                              linewidth=0)
-        shown.append(mean[1:])
+        shown.append(cost[1:])
         axes[2].plot(seconds[1:], share, color=colour, label=label, linewidth=1.2)
     if reference is not None:
-        axes[1].axhline(reference, color="0.3", linestyle="--", linewidth=1.0,
+        axes[1].axhline(-reference, color="0.3", linestyle="--", linewidth=1.0,
                         label="hand-made controller")
-        shown.append([reference])
-    _fit_y(axes[1], np.concatenate([np.ravel(v) for v in shown]), "linear")
+        shown.append([-reference])
+    axes[1].set_yscale("log")  # a diverging agent's cost is 100x the others'
+    _fit_y(axes[1], np.concatenate([np.ravel(v) for v in shown]), "log")
     axes[0].set_ylabel(f"share of trials: median of the last {window}\nwithin {radius:g} m")
-    axes[1].set_ylabel("true return, mean ± 1 s.e.")
+    axes[1].set_ylabel("cost, −true return (log), mean ± 1 s.e.")
     axes[2].set_ylabel(axes[0].get_ylabel())
     for ax, xlabel in zip(axes, ("training episodes", "training episodes",
                                  "training seconds (mean over trials; this machine)")):
