@@ -172,15 +172,19 @@ def make_env(domain_name, seed=None):
     return env
 
 
-def make_agent(settings, env_seed=None):
-    """A new SB3 agent for `settings` on its (vectorised, maybe normalised) training env."""
+def make_agent(settings, stream=0):
+    """A new SB3 agent for `settings` on its (vectorised, maybe normalised) training env, its
+    random streams (agent and env) seeded ``seed + 1000003 stream``: 0 for a new run, the
+    evaluations done for a resumed one (whose streams are not restored: the same seed again
+    would replay the episodes it already trained on)."""
     _, sb3, torch = _imports()
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.vec_env import VecNormalize
 
     torch.set_num_threads(1)  # one core per run, as the learner's OPENBLAS_NUM_THREADS=1
-    vec = make_vec_env(lambda: make_env(settings.domain), n_envs=1,
-                       seed=settings.seed if env_seed is None else env_seed)
+    seed = settings.seed + 1_000_003 * stream
+    # SB3 seeds the env with the agent's seed too (BaseAlgorithm.set_random_seed)
+    vec = make_vec_env(lambda: make_env(settings.domain), n_envs=1, seed=seed)
     kwargs = {}
     if settings.setting == "zoo":
         zoo = ZOO[settings.agent]
@@ -188,7 +192,7 @@ def make_agent(settings, env_seed=None):
         if zoo["normalize"]:
             vec = VecNormalize(vec, norm_obs=True, norm_reward=True)
     agent_class = {"sac": sb3.SAC, "ppo": sb3.PPO}[settings.agent]
-    return agent_class("MlpPolicy", vec, seed=settings.seed, device="cpu", verbose=0, **kwargs)
+    return agent_class("MlpPolicy", vec, seed=seed, device="cpu", verbose=0, **kwargs)
 
 
 class AgentPolicy:
@@ -371,9 +375,7 @@ def train(folder, settings, on_evaluation=None):
         if done >= settings.episodes:
             _write_metrics(folder, rows)
             return rows
-        # A resumed agent's env starts with another seed: the same stream again would repeat
-        # the episodes already trained on.
-        agent = make_agent(settings, env_seed=settings.seed + 1_000_003 * len(rows))
+        agent = make_agent(settings, stream=len(rows) if state is not None else 0)
         if state is not None:
             _restore(agent, state)
         horizon = domains.get(settings.domain).horizon

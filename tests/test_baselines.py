@@ -244,3 +244,12 @@ def test_stable_baselines3s_env_checker_passes(domain_name):
         check_env(baselines.make_env(domain_name))
     # its one remark: the suite's actions are float64, which SB3 casts
     assert [str(w.message) for w in caught if "float32" not in str(w.message)] == []
+
+
+def test_a_resumed_agent_trains_on_new_episodes():
+    """Its random streams, env included, are seeded apart from the run's start (SB3 reseeds the
+    env with the agent's seed, so an env seed alone would not do)."""
+    settings = baselines.Settings(agent="ppo", seed=4)
+    first = [baselines.make_agent(settings, stream=s).get_env().reset() for s in (0, 0, 3)]
+    np.testing.assert_array_equal(first[0], first[1])
+    assert not np.allclose(first[0], first[2])
