@@ -75,7 +75,6 @@ CHECKPOINT_SECONDS = 120.0  # at most this long of training is lost to a kill
 # NaN within 20 episodes. 1000 m is 12x the start-to-goal distance (85 m, point and usv); a
 # position that far out is noise either way (point: sd 3e43 m at 1000 m from the beacon).
 OBSERVATION_LIMIT = 1000.0
-DOMAINS = ("point", "usv")  # the AUV has no baseline experiment (issue 27); it runs anyway
 
 # rl-baselines3-zoo's hyperparams/sac.yml and ppo.yml (entries named in the module docstring);
 # "normalize" is the zoo's VecNormalize switch.
@@ -351,7 +350,7 @@ def train(folder, settings, on_evaluation=None):
     """Trains (or resumes) the baseline run in `folder` to ``settings.episodes`` training
     episodes; the metrics rows. A folder with a run of the same settings to another budget is
     continued (a smaller budget: nothing to do). `on_evaluation(k, total)`: progress."""
-    _, _, _ = _imports()
+    _imports()  # a clear ImportError before anything is written
     from stable_baselines3.common.callbacks import BaseCallback
 
     folder = pathlib.Path(folder)

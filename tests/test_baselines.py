@@ -97,6 +97,7 @@ def test_a_few_hundred_steps_of_each_agent_then_a_resume_to_a_larger_budget(tmp_
     rows = baselines.train(folder, settings)
     horizon = domains.get("point").horizon
     assert [r["update"] for r in rows] == [0, 1, 2]
+    assert tuple(baselines.read_metrics(folder)) == baselines.METRIC_COLUMNS
     assert [r["episodes"] for r in rows] == [0, 10, 20]
     assert [r["timesteps"] for r in rows] == [0, 10 * horizon, 20 * horizon]
     assert all(math.isfinite(r["true_return"]) and r["true_return"] < 0 for r in rows)

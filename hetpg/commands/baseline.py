@@ -14,7 +14,7 @@ import sys
 
 from tqdm import tqdm
 
-from hetpg import baselines, checks, cli
+from hetpg import baselines, checks, cli, domains
 
 
 def parser():
@@ -23,7 +23,7 @@ def parser():
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     defaults = baselines.Settings()
     p.add_argument("--out", type=pathlib.Path, required=True, help="run directory")
-    p.add_argument("--domain", choices=baselines.DOMAINS + ("auv",), default=defaults.domain,
+    p.add_argument("--domain", choices=domains.NAMES, default=defaults.domain,
                    help=f"the suite's task (default: {defaults.domain})")
     p.add_argument("--agent", choices=baselines.AGENTS, default=defaults.agent,
                    help=f"the agent (default: {defaults.agent})")
