@@ -84,7 +84,8 @@ class BaselineTask:
         except baselines.BaselineError as error:
             return str(error)
         if rows < settings.evaluations + 1:
-            return f"{baselines.METRICS} holds {rows - 1} evaluations of {settings.evaluations}"
+            return (f"{baselines.METRICS} holds {rows - 1} of the {settings.evaluations} evaluations "
+                    f"of a {settings.episodes}-episode run (a shorter run, or one still going)")
         return None
 
     @staticmethod
