@@ -33,7 +33,7 @@ ROOT = pathlib.Path(__file__).resolve().parent.parent
 
 
 @pytest.mark.parametrize("args, message", [
-    (["fig5"], "argument {fig2,fig2-paper,fig3a,fig3a-policy,fig3b,fig4,baselines,all}: invalid choice: 'fig5'"),
+    (["fig5"], "argument {fig2,fig2-paper,fig2-seeds,fig3a,fig3a-policy,fig3b,fig4,baselines,all}: invalid choice: 'fig5'"),
     (["fig2", "--trajectories", "5", "0"],
      "argument --trajectories: expected a positive integer, got 0"),
     (["fig3a", "--trajectories", "x"], "argument --trajectories: expected a positive integer"),
@@ -88,7 +88,7 @@ def test_the_subcommands_come_from_the_registry(monkeypatch, capsys):
         paper=Scale((3,), 1, 2), quick=Scale((1,), 1, 1))
     monkeypatch.setitem(registry.KINDS, "figx", kind)
     p = reproduce.parser()
-    assert ("{fig2,fig2-paper,fig3a,fig3a-policy,fig3b,fig4,baselines,figx,all}"
+    assert ("{fig2,fig2-paper,fig2-seeds,fig3a,fig3a-policy,fig3b,fig4,baselines,figx,all}"
             in p.format_help())
     assert "a kind of this test only" in p.format_help()
     (experiment,) = reproduce.build_experiments(p.parse_args(["figx", "--domain", "usv",
@@ -103,7 +103,7 @@ def test_the_subcommands_come_from_the_registry(monkeypatch, capsys):
     text = " ".join(capsys.readouterr().out.split())
     assert "a kind of this test only. The paper's grid: N = 3; 1 trials; U = 2 (--quick: N = 1; " \
            "1 trials; U = 1)." in text
-    assert "U of the training runs (fig2, fig2-paper, fig3b, fig4, figx)" in text
+    assert "U of the training runs (fig2, fig2-paper, fig2-seeds, fig3b, fig4, figx)" in text
     with pytest.raises(SystemExit):
         p.parse_args(["figx", "--domain", "auv"])
     assert "argument --domain: invalid choice: 'auv'" in capsys.readouterr().err
@@ -180,6 +180,22 @@ def test_paper_and_quick_grids():
                                               seed=3, updates=200, estimator="paper")
     with pytest.raises(ValueError, match="models: expected one of \\('het',\\)"):
         registry.get("fig2-paper").build(models=["gp"])
+    # fig2's grid on the seeds after its own: trial t is seed t, 10-19, fig2's settings
+    held_out = registry.get("fig2-seeds").build("usv")[0]
+    fig2_usv = registry.get("fig2").build("usv")[0]
+    assert [p.key for p in held_out.points] == [
+        f"fig2-seeds-usv/usv-{m}-n{n}-t{t}" for m in ("het", "gp") for n in (5, 10, 20)
+        for t in range(10, 20)]
+    assert [p.settings for p in held_out.points] == [
+        dict(p.settings, seed=p.settings["seed"] + 10) for p in fig2_usv.points]
+    (few,) = registry.get("fig2-seeds").build("point", trials=3, trajectories=[10])
+    assert [p.settings["seed"] for p in few.points] == [10, 11, 12] * 2
+    assert [p.key for p in few.kind.covering(few).points][:6] == [p.key for p in few.points]
+    assert len(few.kind.covering(few).points) == 60
+    assert registry.get("fig2-seeds") not in registry.paper_kinds()
+    assert registry.get("fig2-paper") in registry.paper_kinds()
+    assert "N = 5, 10, 20; 10 trials (seeds 10-19); U = 200" in registry.get(
+        "fig2-seeds").scale_text()
     (policy,) = registry.get("fig3a-policy").build()
     assert len(policy.points) == 2 * 20 * 10 and policy.name == "fig3a-policy-point"
     assert policy.points[0].settings == dict(

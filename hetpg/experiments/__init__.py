@@ -2,6 +2,7 @@
 
     fig2   point / usv: het and gp, N = 5, 10, 20, 10 trials, U = 200 (learning curves)
     fig2-paper  point / usv: fig2's het runs at N = 10 with the other E-step estimator (Alg. 1)
+    fig2-seeds  point / usv: fig2's grid on seeds 10-19 (not a paper figure: a check)
     fig3a  point / usv / auv: Sec. 3.2's model test, N = 1..20 random-policy trajectories of
            T = 20, 10 trials (model error against N)
     fig3a-policy  point: the same on trajectories of random policies of the policy class
@@ -16,12 +17,12 @@ as Markdown tables for docs/results.md. Quick experiments (``quick=True``: a few
 updates with cheap model settings) are named ``<experiment>-quick`` so that they never mix with
 the paper-scale ones. The rooms:
 
-    registry.py     the paper's kinds (FIG2, FIG2_PAPER, FIG3A, FIG3A_POLICY, FIG3B, FIG4, their
-                    scales): KINDS, get
+    registry.py     the paper's kinds (FIG2, FIG2_PAPER, FIG2_SEEDS, FIG3A, FIG3A_POLICY, FIG3B,
+                    FIG4, their scales): KINDS, get
     base.py         Scale, Experiment, the Kind skeleton (build, covering, summarise,
                     markdown), the model x N x trial grid and its run names
-    training.py     TrainingFigure (fig2, fig2-paper, fig3b): learning curves, the goal region, the
-                    success rules, the tables
+    training.py     TrainingFigure (fig2, fig2-paper, fig2-seeds, fig3b): learning curves, the
+                    goal region, the success rules, the tables
     reference.py    the hand-made controllers the return rule compares with, and their return
     model_error.py  ModelErrorFigure (fig3a): model error against N, its table and figure
     paths.py        PathsFigure (fig4): one run's policies as paths

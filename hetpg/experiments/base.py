@@ -15,18 +15,23 @@ MAX_POINTS = 1_000_000  # an experiment's grid (the paper's largest: 400 points)
 @dataclasses.dataclass(frozen=True)
 class Scale:
     """How big an experiment is: N values, trials, U (training experiments) and fixed
-    settings."""
+    settings; first_trial: the seed of its first trial (trial t has seed t)."""
 
     trajectories: tuple
     trials: int
     updates: int = None
     fixed: dict = dataclasses.field(default_factory=dict)
+    first_trial: int = 0
 
     def words(self):
-        """The scale in words: "N = 5, 10, 20; 10 trials; U = 200"."""
+        """The scale in words: "N = 5, 10, 20; 10 trials; U = 200" ("10 trials (seeds
+        10-19)" when the first trial is not 0)."""
         ns = self.trajectories
         n = f"{ns[0]}..{ns[-1]}" if len(ns) > 3 else ", ".join(map(str, ns))
-        return f"N = {n}; {self.trials} trials" + (f"; U = {self.updates}" if self.updates else "")
+        seeds = (f" (seeds {self.first_trial}-{self.first_trial + self.trials - 1})"
+                 if self.first_trial else "")
+        return (f"N = {n}; {self.trials} trials{seeds}"
+                + (f"; U = {self.updates}" if self.updates else ""))
 
 
 @dataclasses.dataclass
@@ -51,12 +56,13 @@ def run_name(domain, model, trajectories, trial):
     return f"{domain}-{model}-n{trajectories}-t{trial}"
 
 
-def grid(experiment, task, domains, models, trajectories, trials, **fixed):
-    """Points of `task` for domain x model x N x trial (trial t: seed t), each with the `fixed`
-    settings."""
+def grid(experiment, task, domains, models, trajectories, trials, first_trial=0, **fixed):
+    """Points of `task` for domain x model x N x trial (`trials` of them from `first_trial`;
+    trial t: seed t), each with the `fixed` settings."""
     return [sweeps.Point(experiment, run_name(d, m, n, t), task,
                          dict(fixed, domain=d, model=m, trajectories=n, seed=t))
-            for d in domains for m in models for n in trajectories for t in range(trials)]
+            for d in domains for m in models for n in trajectories
+            for t in range(first_trial, first_trial + trials)]
 
 
 def points_of(experiments):
@@ -73,22 +79,24 @@ class Kind:
     its figure and their Markdown.
 
     name: the subcommand of hetpg-reproduce and the experiments' prefix; domains: the domains
-    it runs on; help: its line in the command's help. A kind provides ``experiment(domain,
-    quick, trials, updates, trajectories, models)`` (one Experiment), ``tables(experiment,
-    results)`` ({file suffix: rows}, the main table's suffix "" first; {} while nothing has
-    finished), ``figure(experiment, results, tables)``, ``markdown_rows(experiment, rows,
-    results)`` (rows: the main CSV's) and ``scale_text()`` (its grid in words).
+    it runs on; help: its line in the command's help; paper_experiment (its attribute
+    ``paper``): one of the paper's experiments, which ``hetpg-reproduce all`` runs. A kind
+    provides ``experiment(domain, quick, trials, updates, trajectories, models)`` (one
+    Experiment), ``tables(experiment, results)`` ({file suffix: rows}, the main table's suffix
+    "" first; {} while nothing has finished), ``figure(experiment, results, tables)``,
+    ``markdown_rows(experiment, rows, results)`` (rows: the main CSV's) and ``scale_text()``
+    (its grid in words).
     """
 
     trains = True  # its runs are training runs: U applies
-    paper = True  # one of the paper's experiments (``hetpg-reproduce all`` runs it)
     options = ()  # further keyword arguments of its build, each a hetpg-reproduce option
     models = MODELS  # the models its grid runs (of hetpg.pg.MODELS; a kind may run fewer)
 
-    def __init__(self, name, domains, help):
+    def __init__(self, name, domains, help, paper_experiment=True):
         self.name = name
         self.domains = tuple(domains)
         self.help = help
+        self.paper = paper_experiment
 
     def experiment_name(self, domain, quick=False):
         return f"{self.name}-{domain}" + ("-quick" if quick else "")
@@ -167,8 +175,8 @@ class GridKind(Kind):
 
     task = None  # the sweep task class of its points
 
-    def __init__(self, name, domains, help, paper, quick):
-        super().__init__(name, domains, help)
+    def __init__(self, name, domains, help, paper, quick, paper_experiment=True):
+        super().__init__(name, domains, help, paper_experiment)
         self.paper_scale = paper
         self.quick_scale = quick
 
@@ -206,7 +214,7 @@ class GridKind(Kind):
         U = `updates`."""
         fixed = {} if updates is None else dict(updates=updates)
         return grid(experiment, self.task, [domain], models, trajectories, trials,
-                    **fixed, **scale.fixed)
+                    scale.first_trial, **fixed, **scale.fixed)
 
     def experiment(self, domain, quick, trials, updates, trajectories, models):
         scale = self.scale(quick)

@@ -104,11 +104,11 @@ class BaselineFigure(Kind):
     fig2's het and gp runs at N = 10."""
 
     trains = False  # --updates does not apply: the budget is --episodes
-    paper = False  # not one of the paper's experiments: ``hetpg-reproduce all`` leaves it out
     options = ("agents", "episodes")
 
     def __init__(self, name, domains, help, paper, quick, source):
-        super().__init__(name, domains, help)
+        # not one of the paper's experiments: ``hetpg-reproduce all`` leaves it out
+        super().__init__(name, domains, help, paper_experiment=False)
         self.paper_scale, self.quick_scale = paper, quick
         self.source = source  # the training kind of the learner's runs (fig2)
 

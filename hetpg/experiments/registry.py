@@ -20,6 +20,14 @@ FIG2_PAPER = TrainingFigure(
     paper=Scale((10,), 10, 200, dict(estimator="paper")),
     quick=Scale((2,), 2, 3, dict(estimator="paper", n_samples=10, max_iter=2)),
     models=("het",))  # the standard GP has no E step
+FIG2_SEEDS = TrainingFigure(
+    "fig2-seeds", ("point", "usv"),
+    help="fig2's grid on seeds 10-19, which no learner was designed or chosen on",
+    # Issue 25: the learner was designed on failing trials of seeds 0-9 and its estimator
+    # chosen by that grid; the same grid on seeds it never saw says whether it generalises.
+    paper=Scale((5, 10, 20), 10, 200, first_trial=10),
+    quick=Scale((2,), 2, 3, dict(n_samples=10, max_iter=2), first_trial=10),
+    paper_experiment=False)
 FIG3A = ModelErrorFigure(
     "fig3a", ("point", "usv", "auv"), help="model error against N (Sec. 3.2)",
     # Sec. 3.2: HeteroscedasticGP(tol=1e-4) with its default max_iter and M.
@@ -55,8 +63,8 @@ BASELINES = BaselineFigure(
     paper=Scale((), 10, None, dict(episodes=max(BUDGETS), eval_every=LEARNER_N)),
     quick=Scale((), 1, None, dict(episodes=100, eval_every=LEARNER_N)), source=FIG2)
 
-KINDS = {kind.name: kind for kind in (FIG2, FIG2_PAPER, FIG3A, FIG3A_POLICY, FIG3B, FIG4,
-                                      BASELINES)}
+KINDS = {kind.name: kind for kind in (FIG2, FIG2_PAPER, FIG2_SEEDS, FIG3A, FIG3A_POLICY,
+                                      FIG3B, FIG4, BASELINES)}
 
 
 def paper_kinds():

@@ -54,14 +54,15 @@ class TrainingFigure(GridKind):
 
     log_scale: the curves' cost (-return) on a log scale (Fig. 3b's AUV). overlay: "N" (Fig. 2:
     a panel per model, a line per N) or "model" (Fig. 3b: a panel per N, a line per model).
-    models: the models it runs (default both).
+    models: the models it runs (default both). paper_experiment: False for a check beyond the
+    paper's figures, which ``hetpg-reproduce all`` leaves out.
     """
 
     task = TrainTask
 
     def __init__(self, name, domains, help, paper, quick, log_scale=False, overlay="N",
-                 models=MODELS):
-        super().__init__(name, domains, help, paper, quick)
+                 models=MODELS, paper_experiment=True):
+        super().__init__(name, domains, help, paper, quick, paper_experiment)
         self.log_scale = log_scale
         self.overlay = overlay
         self.models = tuple(checks.choice("models", m, MODELS) for m in models)
