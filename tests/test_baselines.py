@@ -181,6 +181,9 @@ def test_budgets_and_the_reproduce_options(capsys):
     assert len(experiment.points) == 2 * 2 * 10
     assert {p.settings["episodes"] for p in experiment.points} == {20000}
     (ppo,) = registry.BASELINES.build("usv", agents=["ppo"], episodes=2000, trials=3)
+    # the budgets do not follow --episodes: a sweep to 2000 writes the grid's tables
+    assert budgets(ppo) == (2000, 20000)
+    assert budgets(registry.BASELINES.build("usv", episodes=500)[0]) == (500, 2000, 20000)
     assert [p.name for p in ppo.points][:4] == ["usv-ppo-default-s0", "usv-ppo-default-s1",
                                                "usv-ppo-default-s2", "usv-ppo-zoo-s0"]
     assert registry.BASELINES not in registry.paper_kinds()
@@ -231,9 +234,9 @@ def test_the_sweep_writes_tables_and_figure(tmp_path, capsys):
     assert "| ppo-default | 20 | 1 |" in out and "| ppo-zoo | 20 | 1 |" in out
     assert (results / "baselines-point-quick.png").stat().st_size > 10_000
     rows = (results / "baselines-point-quick-trials.csv").read_text().splitlines()
-    # judged at 10 and 20 episodes (a tenth of the budget and the budget) and at the quick
-    # grid's 100, which these runs have not reached
-    assert rows[0].startswith("run,method,budget_episodes") and len(rows) == 1 + 2 * 2
+    # judged at their own 20 episodes and at the grid's 2000 and 20000, which these runs have
+    # not reached: one row a run
+    assert rows[0].startswith("run,method,budget_episodes") and len(rows) == 1 + 2 * 1
 
 
 @pytest.mark.parametrize("domain_name", ["point", "usv"])

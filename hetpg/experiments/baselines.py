@@ -269,15 +269,12 @@ class BaselineFigure(Kind):
 
 
 def budgets(experiment):
-    """The budgets the tables judge at: each budget E of the experiment's points and a tenth
-    of it (the learner's 2000 of the paper grid's 20000), where that is a whole number of
-    evaluations."""
-    out = set()
-    for point in experiment.points:
-        s = BaselineTask.settings(point.settings)
-        tenth = s.episodes // 10 - (s.episodes // 10) % s.eval_every
-        out |= {b for b in (tenth, s.episodes) if b > 0}
-    return tuple(sorted(out))
+    """The budgets the tables judge at: the grid's (`BUDGETS`, the learner's 2000 training
+    episodes and 10x) and each point's own where that is another (a sweep run with
+    ``--episodes 500`` is judged at 500 too). A sweep with ``--episodes 2000`` writes the same
+    tables as ``--aggregate-only`` on the same runs: the budgets do not follow the option."""
+    own = {BaselineTask.settings(p.settings).episodes for p in experiment.points}
+    return tuple(sorted(set(BUDGETS) | {b for b in own if b > 0}))
 
 
 def _index_at(trial, budget):
