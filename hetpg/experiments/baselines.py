@@ -274,7 +274,7 @@ def budgets(experiment):
     ``--episodes 500`` is judged at 500 too). A sweep with ``--episodes 2000`` writes the same
     tables as ``--aggregate-only`` on the same runs: the budgets do not follow the option."""
     own = {BaselineTask.settings(p.settings).episodes for p in experiment.points}
-    return tuple(sorted(set(BUDGETS) | {b for b in own if b > 0}))
+    return tuple(sorted(set(BUDGETS) | own))
 
 
 def _index_at(trial, budget):
