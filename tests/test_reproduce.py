@@ -23,9 +23,9 @@ from hetpg.experiments.model_test import (model_test, no_change_errors, random_p
                                           random_policy_data, trajectory_errors)
 from hetpg.experiments.tasks import ModelErrorTask, TrainTask
 from hetpg.experiments.reference import reference_controller, reference_return
-from hetpg.experiments.training import (TrainingFigure, goal_distance_column, last_evaluations,
-                                        success_median, success_return, trial_checkpoints,
-                                        updates_to_median, within_share)
+from hetpg.experiments.training import (TrainingFigure, first_within, goal_distance_column,
+                                        last_evaluations, success_median, success_return,
+                                        trial_checkpoints, updates_to_median, within_share)
 from hetpg.pg import Config
 from hetpg.runs import write_config, write_metrics, write_policy, write_policy_history
 
@@ -299,6 +299,12 @@ def test_the_fig2_table_of_hand_made_runs(tmp_path):
         ("8.5", "0.75", "1", "0", "1"), ("18.5", "0.5", "0", "0", "1"),
         ("25", "0.25", "0", "0", "1"), ("50", "0", "0", "0", "1")]
     assert [r["updates_to_median"] for r in trials] == [""] * 4  # U = 4 < the 10-update window
+    # the first evaluation within 10 m (the closest approach here): updates 2, 3, 2, never
+    assert [r["first_within"] for r in trials] == ["2", "3", "2", ""]
+    assert float(het_row["first_within_share"]) == 1.0 and gp_row["first_within_share"] == "0"
+    assert float(het_row["first_within_mean"]) == pytest.approx(7 / 3)
+    assert float(het_row["first_within_se"]) == pytest.approx(1 / 3, rel=1e-6)
+    assert float(het_row["first_within_median"]) == 2.0 and gp_row["first_within_mean"] == ""
     assert float(het_row["success_median_share"]) == pytest.approx(1 / 3)
     assert float(het_row["last_within_share_mean"]) == pytest.approx(0.5)
     assert float(het_row["success_within_share"]) == 0.0
@@ -338,6 +344,11 @@ def test_the_success_rules_on_hand_made_distances():
     assert updates_to_median(distances, 30) == 16
     assert updates_to_median(np.full(31, 50.0), 30) is None
     assert updates_to_median(np.zeros(31), 30) == 10  # the first full window: updates 1-10
+    # the first evaluation within 10 m: update 11; the initial policy's (update 0) never
+    # counts, and the table's U cuts the run
+    assert first_within(distances, 30) == 11 and first_within(distances, 10) is None
+    assert first_within(np.zeros(31), 30) == 1 and first_within(np.full(31, 50.0), 30) is None
+    assert first_within([50.0, 10.0], 1) == 1  # the boundary counts as within
     # rule (c): at least the controller's return less 5 % of its magnitude; beating it counts
     assert success_return(-1050.0, -1000.0) and not success_return(-1050.1, -1000.0)
     assert success_return(-500.0, -1000.0) and success_return(-1.0, None) is None

@@ -26,7 +26,9 @@ or its closest approach on a robot that cannot stop, ``CANNOT_STOP``: ``goal_dis
 is at least the hand-made controller's (``hetpg.experiments.reference``) less
 ``RETURN_TOLERANCE`` = 5 % of its magnitude (blank where the domain has none). And
 ``updates_to_median``: the first update u >= ``MEDIAN_WINDOW`` = 10 at which the median goal
-distance of the evaluations of updates u - 9..u is within GOAL_RADIUS.
+distance of the evaluations of updates u - 9..u is within GOAL_RADIUS; ``first_within``: the
+first update u >= 1 whose evaluation's goal distance is within GOAL_RADIUS (per cell
+``first_within_share`` of the trials, and the ``_mean`` / ``_se`` / ``_median`` over them).
 """
 
 import math
@@ -151,18 +153,27 @@ def updates_to_median(distances, updates, radius=GOAL_RADIUS, window=MEDIAN_WIND
     return None
 
 
+def first_within(distances, updates, radius=GOAL_RADIUS):
+    """The first update u in 1..`updates` whose goal distance is within `radius` (the initial
+    policy's, update 0, never counts), or None."""
+    hits = np.flatnonzero(np.asarray(distances, dtype=np.float64)[1:updates + 1] <= radius)
+    return int(hits[0]) + 1 if hits.size else None
+
+
 def _success(metrics, domain_name, updates):
     """The success columns of one trial (``trials_table``)."""
     distances = metrics[goal_distance_column(domain_name)]
     by_return = success_return(float(metrics["true_return"][updates]),
                                reference_return(domain_name))
     to_median = updates_to_median(distances, updates)
+    first = first_within(distances, updates)
     return dict(last_median_distance=float(np.median(last_evaluations(distances, updates))),
                 last_within_share=within_share(distances, updates),
                 success_median=int(success_median(distances, updates)),
                 success_within=int(within_share(distances, updates) >= WITHIN_THRESHOLD),
                 success_return=math.nan if by_return is None else int(by_return),
-                updates_to_median=math.nan if to_median is None else to_median)
+                updates_to_median=math.nan if to_median is None else to_median,
+                first_within=math.nan if first is None else first)
 
 
 def train_table(experiment, results):
@@ -208,6 +219,8 @@ def train_table(experiment, results):
         to_median = [s["updates_to_median"] for s in success
                      if not math.isnan(s["updates_to_median"])]
         to_median_mean, to_median_se = mean_and_se(to_median)
+        within = [s["first_within"] for s in success if not math.isnan(s["first_within"])]
+        within_mean, within_se = mean_and_se(within)
         row.update(success_distance=goal_distance_column(experiment.domain),
                    success_window=SUCCESS_WINDOW,
                    success_median_share=np.mean([s["success_median"] for s in success]),
@@ -222,7 +235,10 @@ def train_table(experiment, results):
                    median_reached_share=len(to_median) / len(points),
                    updates_to_median_mean=to_median_mean, updates_to_median_se=to_median_se,
                    updates_to_median_median=(float(np.median(to_median)) if to_median
-                                             else math.nan))
+                                             else math.nan),
+                   first_within_share=len(within) / len(points),
+                   first_within_mean=within_mean, first_within_se=within_se,
+                   first_within_median=float(np.median(within)) if within else math.nan)
         rows.append(row)
     return rows
 
@@ -239,7 +255,8 @@ def trials_table(experiment, results):
     it first came within GOAL_RADIUS (closest approach), whether it converged, its seconds, and
     the success columns (the module's docstring): ``last_median_distance`` and
     ``last_within_share`` of the last SUCCESS_WINDOW evaluations, ``success_median``,
-    ``success_within``, ``success_return`` (1 or 0) and ``updates_to_median``."""
+    ``success_within``, ``success_return`` (1 or 0), ``updates_to_median`` and
+    ``first_within``."""
     u = experiment.updates
     rows = []
     done = sorted(finished(experiment.points, results), key=lambda p: (
