@@ -156,8 +156,8 @@ def updates_to_median(distances, updates, radius=GOAL_RADIUS, window=MEDIAN_WIND
 def first_within(distances, updates, radius=GOAL_RADIUS):
     """The first update u in 1..`updates` whose goal distance is within `radius` (the initial
     policy's, update 0, never counts), or None."""
-    hits = np.flatnonzero(np.asarray(distances, dtype=np.float64)[1:updates + 1] <= radius)
-    return int(hits[0]) + 1 if hits.size else None
+    first = first_in_region(np.asarray(distances, dtype=np.float64)[1:updates + 1], radius)
+    return None if first is None else first + 1
 
 
 def _success(metrics, domain_name, updates):
