@@ -58,7 +58,10 @@ def rollout_returns(model, policy, params, start_states, horizon, reward, gamma=
     policy: a ``hetpg.policy.Policy`` (its ``apply`` is batched).
     params: (P, d) parameter vectors; start_states: (K, n); reward: states (..., n) -> (...,).
     rng: ``numpy.random.Generator`` for "sample" mode.
-    Returns eta (P,), the mean return over the K * particles rollouts of each vector.
+    Returns eta (P,), the mean return over the K * particles rollouts of each vector. A vector
+    any of whose rollouts the model sends to a non-finite state returns NaN (the learner's
+    garbage, ``hetpg.pg.trust_region_step``); its other rollouts and the other vectors are
+    computed as if it were not there.
     """
     params, start_states = _check(params, start_states, horizon, gamma, mode, particles)
     check_target(target)
@@ -71,7 +74,11 @@ def rollout_returns(model, policy, params, start_states, horizon, reward, gamma=
             raise ValueError("rng: sample mode needs a numpy.random.Generator")
         normals = common_normals(rng, horizon, n_rollouts, n_state)
     eta = np.zeros((n_params, n_rollouts))
+    stand_in = states.copy()  # finite inputs for rollouts that have left the reals
+    dead = np.zeros((n_params, n_rollouts), dtype=bool)
     for t in range(horizon):
+        if dead.any():
+            states = np.where(dead[..., None], stand_in, states)
         actions = policy.apply(params, states)
         inputs = np.concatenate([states, actions], axis=-1).reshape(n_params * n_rollouts, -1)
         mean, var = model.predict(inputs)
@@ -81,6 +88,8 @@ def rollout_returns(model, policy, params, start_states, horizon, reward, gamma=
             mean = mean + sd * normals[t]
         states = next_state_from_target(states, mean, target)
         eta += gamma**t * reward(states)
+        dead |= ~np.all(np.isfinite(states), axis=-1)
+    eta[dead] = np.nan
     return eta.mean(axis=1)
 
 
@@ -109,5 +118,8 @@ def rollout_returns_loop(model, policy, params, start_states, horizon, reward, g
                     mean = mean + np.sqrt(np.maximum(np.asarray(var).reshape(n_state), 0)) * normals[t, s]
                 state = next_state_from_target(state, mean, target)
                 total += gamma**t * float(reward(state))
+                if not np.all(np.isfinite(state)):
+                    total = np.nan  # the model has sent this rollout out of the reals
+                    break
             eta[p] += total / n_rollouts
     return eta

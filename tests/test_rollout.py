@@ -158,6 +158,41 @@ def test_sample_mode_mean_converges_to_the_analytic_expectation():
     assert abs(eta[0] - expected) < 0.45
 
 
+class EscapingModel(LinearModel):
+    """The point-like model, but it predicts +inf once |x| > 1e3 and, like our GPs, refuses
+    non-finite inputs."""
+
+    def predict(self, X):
+        if not np.all(np.isfinite(X)):
+            raise ValueError("Xs contains NaN or inf")
+        mean, var = super().predict(X)
+        mean[np.abs(X[:, 0]) > 1e3, 0] = np.inf
+        return mean, var
+
+
+@pytest.mark.parametrize("mode, particles", [("mean", 1), ("sample", 3)])
+def test_a_rollout_the_model_sends_out_of_the_reals_is_nan_and_spares_the_others(mode, particles):
+    """A vector whose rollouts leave the reals returns NaN (the learner's garbage), without an
+    error; every other vector's return is the one it has when rolled out alone."""
+    A, B, goal, policy = _point_like()
+    model = EscapingModel(A, B, var=1.0)
+    calm = np.zeros(policy.n_params)
+    wild = calm.copy()
+    wild[0] = -100.0  # a_x = -100 (x - 100): x jumps past 1e3 at once; inf one step later
+    starts = np.vstack([goal - 30.0, goal - 10.0])
+    run = {"batched": rollout_returns, "loop": rollout_returns_loop}
+    for name, rollout in run.items():
+        both = rollout(model, policy, np.vstack([calm, wild, calm + 0.01]), starts, 5,
+                       _reward(goal), mode=mode, particles=particles,
+                       rng=np.random.default_rng(2))
+        alone = rollout(model, policy, np.vstack([calm, calm + 0.01]), starts, 5,
+                        _reward(goal), mode=mode, particles=particles,
+                        rng=np.random.default_rng(2))
+        assert np.isnan(both[1]), name
+        np.testing.assert_allclose(both[[0, 2]], alone, rtol=1e-12, err_msg=name)
+        assert np.all(np.isfinite(alone)), name
+
+
 def test_rollout_argument_errors():
     A, B, goal, policy = _point_like()
     model = LinearModel(A, B)
