@@ -24,7 +24,8 @@ from hetpg.experiments.model_test import (model_test, no_change_errors, random_p
 from hetpg.experiments.tasks import ModelErrorTask, TrainTask
 from hetpg.experiments.reference import reference_controller, reference_return
 from hetpg.experiments.training import (TrainingFigure, first_within, goal_distance_column,
-                                        last_evaluations, success_median, success_return,
+                                        last_change, last_evaluations, success_median,
+                                        success_return,
                                         trial_checkpoints, updates_to_median, within_share)
 from hetpg.pg import Config
 from hetpg.runs import write_config, write_metrics, write_policy, write_policy_history
@@ -210,8 +211,9 @@ def test_paper_and_quick_grids():
 U = 4
 
 
-def make_run(folder, model, trial, returns, closest, mse, trajectories=5):
-    """A finished run as hetpg.runs writes it, with chosen numbers (no training)."""
+def make_run(folder, model, trial, returns, closest, mse, trajectories=5, steps=None):
+    """A finished run as hetpg.runs writes it, with chosen numbers (no training). steps: the
+    U rows' step columns (a dict of column -> U values), or none."""
     config = Config(domain="usv", model=model, trajectories=trajectories, updates=U,
                     seed=trial).resolved()
     write_config(folder, config)
@@ -223,6 +225,7 @@ def make_run(folder, model, trial, returns, closest, mse, trajectories=5):
                    fit_time=1.0, gradient_time=0.5, em_iterations=3, em_converged=1,
                    model_mse=mse)
         row.update({f"mse_{v}": mse for v in domains.get("usv").state_names})
+        row.update({column: values[i - 1] for column, values in (steps or {}).items()})
         rows.append(row)
     write_metrics(folder, rows)
     policy = domains.get("usv").make_policy()
@@ -237,10 +240,15 @@ def test_the_fig2_table_of_hand_made_runs(tmp_path):
     het = {0: ([-900, -500, -300, -200, -100], [60, 40, 8, 9, 5]),     # reached at 2, stays
            1: ([-900, -600, -400, -300, -200], [60, 40, 30, 6, 7]),    # reached at 3, stays
            2: ([-900, -700, -500, -400, -300], [60, 40, 9, 30, 20])}   # reached at 2, leaves
+    steps = {0: dict(step_accepted=[1, 1, 0, 1], step_verified=[1, 0, -1, 1],
+                     step_garbage=[0, 0, 1, 0]),
+             1: dict(step_accepted=[0] * U, step_verified=[-1] * U, step_garbage=[0] * U),
+             2: dict(step_accepted=[1] * U, step_verified=[0] * U, step_garbage=[0] * U)}
     for trial, (returns, closest) in het.items():
         make_run(results / "fig2-usv" / f"usv-het-n5-t{trial}", "het", trial, returns, closest,
-                 mse=float(trial + 1))
-    make_run(results / "fig2-usv" / "usv-gp-n5-t0", "gp", 0, [-900, -800, -800, -800, -700],
+                 mse=float(trial + 1), steps=steps[trial])
+    # no step columns (as learner-v1's runs); the return moves by 0.5 at update 2, 0 at 4
+    make_run(results / "fig2-usv" / "usv-gp-n5-t0", "gp", 0, [-900, -800, -799.5, -700, -700],
              far, mse=10.0)
     # a gp run cut short (3 updates of 4): not finished, not in the table
     short = results / "fig2-usv" / "usv-gp-n5-t1"
@@ -305,6 +313,12 @@ def test_the_fig2_table_of_hand_made_runs(tmp_path):
     assert float(het_row["first_within_mean"]) == pytest.approx(7 / 3)
     assert float(het_row["first_within_se"]) == pytest.approx(1 / 3, rel=1e-6)
     assert float(het_row["first_within_median"]) == 2.0 and gp_row["first_within_mean"] == ""
+    # how each run moved: the best return of updates 1-4, the last update whose return moved
+    # by more than 1 (gp: 3, as 0.5 does not count), and the step counts (blank without them)
+    assert [(r["best_return"], r["last_change"], r["steps_accepted"], r["steps_verified"],
+             r["steps_garbage"]) for r in trials] == [
+        ("-100", "4", "3", "2", "1"), ("-200", "4", "0", "0", "0"), ("-300", "4", "4", "0", "0"),
+        ("-700", "3", "", "", "")]
     assert float(het_row["success_median_share"]) == pytest.approx(1 / 3)
     assert float(het_row["last_within_share_mean"]) == pytest.approx(0.5)
     assert float(het_row["success_within_share"]) == 0.0
@@ -354,6 +368,10 @@ def test_the_success_rules_on_hand_made_distances():
     assert success_return(-500.0, -1000.0) and success_return(-1.0, None) is None
     assert [goal_distance_column(d) for d in ("point", "usv", "auv")] == [
         "final_distance", "closest_distance", "final_distance"]
+    # last_change: a move of more than 1 counts, of exactly 1 not; none at all gives 0; U cuts
+    assert last_change([-5.0, -5.0, -5.0], 2) == 0
+    assert last_change([-9.0, -5.0, -4.0, -4.0], 3) == 1
+    assert last_change([-9.0, -5.0, -3.0, 0.0], 2) == 2
 
 
 def test_the_hand_made_controllers_reach_the_goal():

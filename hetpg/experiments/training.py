@@ -29,6 +29,14 @@ is at least the hand-made controller's (``hetpg.experiments.reference``) less
 distance of the evaluations of updates u - 9..u is within GOAL_RADIUS; ``first_within``: the
 first update u >= 1 whose evaluation's goal distance is within GOAL_RADIUS (per cell
 ``first_within_share`` of the trials, and the ``_mean`` / ``_se`` / ``_median`` over them).
+
+How a run moved (per-trial columns): ``best_return``, the best true return of updates 1..U;
+``last_change``, the last update whose true return differs from the one before by more than
+``RETURN_CHANGE`` = 1 (0: it never did); ``steps_accepted``, ``steps_verified`` and
+``steps_garbage``, the updates 1..U whose step the model accepted, whose step the true
+verification episode confirmed (``--verify``) and whose model was garbage (metrics.csv's
+``step_accepted``, ``step_verified`` == 1 and ``step_garbage``; blank for a run without the
+column).
 """
 
 import math
@@ -49,6 +57,7 @@ SUCCESS_WINDOW = 20  # the last evaluations rules (a) and (b) read
 WITHIN_THRESHOLD = 0.9  # rule (b): the share of them within GOAL_RADIUS; half would be rule (a)
 RETURN_TOLERANCE = 0.05  # rule (c): of the hand-made controller's |return|
 MEDIAN_WINDOW = 10  # the updates-until rule's running median
+RETURN_CHANGE = 1.0  # last_change: a true return that moves by more than this has changed
 
 
 class TrainingFigure(GridKind):
@@ -160,6 +169,32 @@ def first_within(distances, updates, radius=GOAL_RADIUS):
     return None if first is None else first + 1
 
 
+def last_change(returns, updates, change=RETURN_CHANGE):
+    """The last update u in 1..`updates` whose return differs from update u - 1's by more
+    than `change`, or 0 when none does."""
+    moved = np.flatnonzero(np.abs(np.diff(np.asarray(returns, dtype=np.float64)[:updates + 1]))
+                           > change)
+    return int(moved[-1]) + 1 if moved.size else 0
+
+
+def count_updates(metrics, column, updates, value=1):
+    """How many of updates 1..`updates` have `column` == `value` in a run's metrics (NaN
+    when the run's metrics.csv has no such column)."""
+    if column not in metrics:
+        return math.nan
+    return int(np.sum(np.asarray(metrics[column], dtype=np.float64)[1:updates + 1] == value))
+
+
+def _movement(metrics, updates):
+    """The how-a-run-moved columns of one trial (``trials_table``)."""
+    returns = np.asarray(metrics["true_return"], dtype=np.float64)
+    return dict(best_return=float(np.max(returns[1:updates + 1])),
+                last_change=last_change(returns, updates),
+                steps_accepted=count_updates(metrics, "step_accepted", updates),
+                steps_verified=count_updates(metrics, "step_verified", updates),
+                steps_garbage=count_updates(metrics, "step_garbage", updates))
+
+
 def _success(metrics, domain_name, updates):
     """The success columns of one trial (``trials_table``)."""
     distances = metrics[goal_distance_column(domain_name)]
@@ -256,7 +291,8 @@ def trials_table(experiment, results):
     the success columns (the module's docstring): ``last_median_distance`` and
     ``last_within_share`` of the last SUCCESS_WINDOW evaluations, ``success_median``,
     ``success_within``, ``success_return`` (1 or 0), ``updates_to_median`` and
-    ``first_within``."""
+    ``first_within``; then how it moved: ``best_return``, ``last_change``, ``steps_accepted``,
+    ``steps_verified`` and ``steps_garbage``."""
     u = experiment.updates
     rows = []
     done = sorted(finished(experiment.points, results), key=lambda p: (
@@ -273,6 +309,7 @@ def trials_table(experiment, results):
                    converged=int(converged(m["closest_distance"], u)),
                    run_seconds=_run_seconds(m))
         row.update(_success(m, experiment.domain, u))
+        row.update(_movement(m, u))
         rows.append(row)
     return rows
 
