@@ -17,6 +17,7 @@ import multiprocessing
 import os
 import pathlib
 import re
+import select
 import socket
 import tempfile
 import threading
@@ -69,8 +70,17 @@ def _alive(pid):
 def _exit_with_driver(driver):
     # Not the parent: that is the forkserver, which lives as long as its workers do. A driver
     # killed by SIGKILL thus leaves no worker finishing (and locking) a run nobody collects.
+    # A pidfd (Linux 5.3+) turns readable the moment the driver exits; a poll of 0.5 s let a
+    # short run finish first on a loaded machine. Elsewhere (or if the driver is gone already)
+    # the poll remains, at 0.1 s.
+    try:
+        descriptor = os.pidfd_open(driver)
+    except (AttributeError, OSError):
+        descriptor = None
+    if descriptor is not None:
+        select.select([descriptor], [], [])
     while _alive(driver):
-        time.sleep(0.5)
+        time.sleep(0.1)
     os._exit(1)
 
 
