@@ -322,7 +322,9 @@ def read_config(folder):
             raise BaselineError(f"{path}: not a baseline run of format {FORMAT!r} version "
                                 f"{VERSION}")
         return Settings(**config["settings"])
-    except (files.FileFormatError, OSError, KeyError, TypeError, ValueError) as error:
+    except files.FileFormatError as error:  # it names the file
+        raise BaselineError(str(error)) from None
+    except (OSError, KeyError, TypeError, ValueError) as error:
         if isinstance(error, BaselineError):
             raise
         raise BaselineError(f"{path}: {error}") from None

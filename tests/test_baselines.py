@@ -237,6 +237,14 @@ def test_the_sweep_writes_tables_and_figure(tmp_path, capsys):
     # judged at their own 20 episodes and at the grid's 2000 and 20000, which these runs have
     # not reached: one row a run
     assert rows[0].startswith("run,method,budget_episodes") and len(rows) == 1 + 2 * 1
+    # runs short of the grid's budget are in the tables, so not "left out"; a damaged folder is
+    assert " left out " not in out
+    (results / "baselines-point-quick" / "point-sac-zoo-s0").mkdir()
+    assert reproduce.main(["baselines", "--quick", "--domain", "point", "--results",
+                           str(results), "--aggregate-only"]) == 0
+    left = [line for line in capsys.readouterr().out.splitlines() if " left out " in line]
+    assert left == ["baselines-point-quick: left out baselines-point-quick/point-sac-zoo-s0: "
+                    "no config.json"]
 
 
 @pytest.mark.parametrize("domain_name", ["point", "usv"])

@@ -71,6 +71,8 @@ class BaselineTask:
         if not folder.is_dir():
             return None
         settings = cls.settings(point.settings)
+        if not (folder / baselines.CONFIG).is_file():
+            return f"no {baselines.CONFIG}"
         try:
             written = baselines.read_config(folder)
         except baselines.BaselineError as error:
@@ -169,6 +171,14 @@ class BaselineFigure(Kind):
         own = {p.key for p in experiment.points}
         return dataclasses.replace(experiment, points=experiment.points + [
             p for p in whole.points if p.key not in own])
+
+    def left_out(self, experiment, results="results"):
+        """As ``Kind.left_out``, less the runs the tables read to where they got: a run short
+        of the grid's budget (2000 of 20000 episodes) is in the tables at every budget it has
+        reached, not left out. A damaged folder, or one without an evaluation past 0, is."""
+        read = {p.key for p in self._finished_any(experiment, results)}
+        return [(key, why) for key, why in super().left_out(experiment, results)
+                if key not in read]
 
     # -- what the tables read -------------------------------------------------------------
 
