@@ -77,8 +77,10 @@ def _exit_with_driver(driver):
         descriptor = os.pidfd_open(driver)
     except (AttributeError, OSError):
         descriptor = None
-    if descriptor is not None:
-        select.select([descriptor], [], [])
+    if descriptor is not None:  # poll, not select: a descriptor past FD_SETSIZE works too
+        watch = select.poll()
+        watch.register(descriptor, select.POLLIN)
+        watch.poll()
     while _alive(driver):
         time.sleep(0.1)
     os._exit(1)
