@@ -27,7 +27,12 @@ Settings (``SETTINGS``): "default", the agent's documented defaults; "zoo", the 
 tuned setting of rl-baselines3-zoo for the task most like ours (a short-horizon continuous
 control task with a dense quadratic cost): SAC's Pendulum-v1 entry (learning rate 1e-3) and
 PPO's Reacher-v2 entry (a reaching task rewarded by the distance to a target; with
-``VecNormalize`` of observations and rewards, as the zoo's ``normalize: true``).
+``VecNormalize`` of observations and rewards, as the zoo's ``normalize: true``);
+"normalized", the documented defaults under stable-baselines3's own ``VecNormalize`` of
+observations and rewards (its defaults), the wrapper an SB3 user adds when the reward's scale
+is far from 1 (the point robot's is -722 a step at the start). It is ours, not a published
+tuned setting: the two SAC settings above do not learn the point task, and their entropy
+coefficient runs away (docs/results.md).
 
 A run directory:
 
@@ -60,7 +65,7 @@ from hetpg.data import collect
 from hetpg.pg import _INITIAL_EVALUATION, episode_returns, update_seeds
 
 AGENTS = ("sac", "ppo")
-SETTINGS = ("default", "zoo")
+SETTINGS = ("default", "zoo", "normalized")
 CONFIG = "config.json"
 METRICS = "metrics.csv"
 CHECKPOINT = "checkpoint.pt"
@@ -93,7 +98,7 @@ class BaselineError(ValueError):
 
 @dataclasses.dataclass(frozen=True)
 class Settings:
-    """One baseline run: `agent` ("sac" or "ppo") with `setting` ("default" or "zoo") on
+    """One baseline run: `agent` ("sac" or "ppo") with `setting` (of ``SETTINGS``) on
     `domain`, seeded `seed`, for `episodes` training episodes, evaluated every `eval_every`."""
 
     domain: str = "point"
@@ -184,12 +189,12 @@ def make_agent(settings, stream=0):
     seed = settings.seed + 1_000_003 * stream
     # SB3 seeds the env with the agent's seed too (BaseAlgorithm.set_random_seed)
     vec = make_vec_env(lambda: make_env(settings.domain), n_envs=1, seed=seed)
-    kwargs = {}
+    kwargs, normalize = {}, settings.setting == "normalized"
     if settings.setting == "zoo":
         zoo = ZOO[settings.agent]
-        kwargs = dict(zoo["kwargs"])
-        if zoo["normalize"]:
-            vec = VecNormalize(vec, norm_obs=True, norm_reward=True)
+        kwargs, normalize = dict(zoo["kwargs"]), zoo["normalize"]
+    if normalize:
+        vec = VecNormalize(vec, norm_obs=True, norm_reward=True)
     agent_class = {"sac": sb3.SAC, "ppo": sb3.PPO}[settings.agent]
     return agent_class("MlpPolicy", vec, seed=seed, device="cpu", verbose=0, **kwargs)
 

@@ -473,7 +473,8 @@ def run_policies(path, snapshots=4):
 
 
 BASELINE_COLOURS = {"sac-default": "tab:green", "sac-zoo": "tab:olive",
-                    "ppo-default": "tab:purple", "ppo-zoo": "tab:pink"}
+                    "sac-normalized": "tab:cyan", "ppo-default": "tab:purple",
+                    "ppo-zoo": "tab:pink", "ppo-normalized": "tab:brown"}
 
 
 def rolling_success(distance, radius=10.0, window=20):

@@ -2,6 +2,7 @@
 do, the learner's evaluation seeds, real SAC and PPO training, resume, a safe checkpoint, and the
 success rules of the tables on hand-made curves."""
 
+import dataclasses
 import math
 import pathlib
 import warnings
@@ -118,6 +119,44 @@ def test_a_few_hundred_steps_of_each_agent_then_a_resume_to_a_larger_budget(tmp_
     assert more[3]["train_seconds"] >= rows[2]["train_seconds"]
 
 
+def test_a_normalized_runs_statistics_are_its_observations_and_survive_a_resume(tmp_path):
+    """The "normalized" setting: SB3's VecNormalize, whose running statistics are checkpointed,
+    restored on a resume, and applied to the evaluation episodes' inputs."""
+    settings = baselines.Settings(domain="point", agent="sac", setting="normalized", seed=3,
+                                  episodes=20)
+    baselines.train(tmp_path, settings)
+    horizon = domains.get("point").horizon
+    state = torch.load(tmp_path / baselines.CHECKPOINT, weights_only=True)
+    norm = state["normalize"]
+    # the statistics saw the first reset and every step's observation (the buffer holds the
+    # raw observation before each step: all of them but the last step's); count starts at 1e-4
+    steps = 20 * horizon
+    assert norm["obs_count"] == pytest.approx(steps + 1 + 1e-4, abs=1e-9)
+    seen = state["buffer"]["observations"].numpy().reshape(steps, -1).astype(np.float64)
+    # one observation of the 401 is not in the buffer: it moves the mean by at most its
+    # distance from the mean / 401, and the observations are within +-OBSERVATION_LIMIT
+    np.testing.assert_allclose(norm["obs_mean"].numpy(), seen.mean(axis=0),
+                               atol=2 * baselines.OBSERVATION_LIMIT / steps)
+    assert np.all(norm["ret_var"].numpy() > 1.0)  # -0.1 d^2 a step: a return far from unit
+    # a resume continues the statistics, plus its own first reset (a fresh VecNormalize would
+    # count 10 episodes and one reset)
+    baselines.train(tmp_path, dataclasses.replace(settings, episodes=30))
+    more = torch.load(tmp_path / baselines.CHECKPOINT, weights_only=True)["normalize"]
+    assert more["obs_count"] == pytest.approx(30 * horizon + 2 + 1e-4, abs=1e-9)
+    # the evaluation's policy acts on the normalised input
+    agent = baselines.make_agent(settings)
+    baselines._restore(agent, torch.load(tmp_path / baselines.CHECKPOINT, weights_only=True))
+    domain = domains.get("point")
+    policy = baselines.AgentPolicy(agent, domain)
+    state_x = domain.goal_state + np.array([40.0, -30.0, 1.0, 2.0])
+    x = baselines.observed_input(domain, state_x)
+    normalised, _ = agent.predict(agent.get_env().normalize_obs(x), deterministic=True)
+    raw, _ = agent.predict(x, deterministic=True)
+    low, high = policy.low, policy.high
+    np.testing.assert_allclose(policy(state_x), low + (normalised + 1) * (high - low) / 2)
+    assert not np.allclose(normalised, raw)
+
+
 def test_an_interrupted_run_resumes_from_its_last_checkpoint(tmp_path, monkeypatch):
     monkeypatch.setattr(baselines, "CHECKPOINT_SECONDS", 0.0)  # a checkpoint per evaluation
     settings = baselines.Settings(domain="point", agent="ppo", seed=2, episodes=40)
@@ -178,7 +217,11 @@ def test_the_tables_success_rules_and_episodes_to_most_seeds():
 def test_budgets_and_the_reproduce_options(capsys):
     (experiment,) = registry.BASELINES.build("point")
     assert budgets(experiment) == (2000, 20000)
-    assert len(experiment.points) == 2 * 2 * 10
+    assert len(experiment.points) == 2 * len(baselines.SETTINGS) * 10
+    (normalized,) = registry.BASELINES.build("point", agents=["sac"], settings=["normalized"],
+                                             trials=2)
+    assert [p.name for p in normalized.points] == ["point-sac-normalized-s0",
+                                                   "point-sac-normalized-s1"]
     assert {p.settings["episodes"] for p in experiment.points} == {20000}
     (ppo,) = registry.BASELINES.build("usv", agents=["ppo"], episodes=2000, trials=3)
     # the budgets do not follow --episodes: a sweep to 2000 writes the grid's tables
@@ -191,7 +234,8 @@ def test_budgets_and_the_reproduce_options(capsys):
                           (["baselines", "--updates", "5"], "argument --updates"),
                           (["baselines", "--episodes", "25"], "argument --episodes: expected "
                            "a multiple of eval_every (10)"),
-                          (["baselines", "--agents", "dqn"], "invalid choice: 'dqn'")]:
+                          (["baselines", "--agents", "dqn"], "invalid choice: 'dqn'"),
+                          (["baselines", "--settings", "tuned"], "invalid choice: 'tuned'")]:
         with pytest.raises(SystemExit):
             reproduce.main([*argv, "--aggregate-only"])
         assert message in capsys.readouterr().err
@@ -231,12 +275,13 @@ def test_the_sweep_writes_tables_and_figure(tmp_path, capsys):
                            "--results", str(results), "--work", str(tmp_path / "runs"),
                            "--markdown"]) == 0
     out = capsys.readouterr().out
-    assert "| ppo-default | 20 | 1 |" in out and "| ppo-zoo | 20 | 1 |" in out
+    assert all(f"| ppo-{s} | 20 | 1 |" in out for s in baselines.SETTINGS)
     assert (results / "baselines-point-quick.png").stat().st_size > 10_000
     rows = (results / "baselines-point-quick-trials.csv").read_text().splitlines()
     # judged at their own 20 episodes and at the grid's 2000 and 20000, which these runs have
     # not reached: one row a run
-    assert rows[0].startswith("run,method,budget_episodes") and len(rows) == 1 + 2 * 1
+    assert (rows[0].startswith("run,method,budget_episodes")
+            and len(rows) == 1 + len(baselines.SETTINGS))
     # runs short of the grid's budget are in the tables, so not "left out"; a damaged folder is
     assert " left out " not in out
     (results / "baselines-point-quick" / "point-sac-zoo-s0").mkdir()

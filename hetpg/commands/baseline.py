@@ -28,8 +28,9 @@ def parser():
     p.add_argument("--agent", choices=baselines.AGENTS, default=defaults.agent,
                    help=f"the agent (default: {defaults.agent})")
     p.add_argument("--setting", choices=baselines.SETTINGS, default=defaults.setting,
-                   help="the agent's documented defaults, or rl-baselines3-zoo's tuned setting "
-                        f"for the most similar task (default: {defaults.setting})")
+                   help="the agent's documented defaults, rl-baselines3-zoo's tuned setting "
+                        "for the most similar task, or the defaults under stable-baselines3's "
+                        f"VecNormalize (default: {defaults.setting})")
     p.add_argument("--seed", type=cli.TYPES[checks.non_negative_int], default=defaults.seed,
                    help=f"seed of the agent and its environment (default: {defaults.seed})")
     p.add_argument("--episodes", type=cli.positive_int, default=defaults.episodes,

@@ -100,6 +100,10 @@ def parser():
             s.add_argument("--agents", nargs="+", choices=baselines.AGENTS, default=None,
                            metavar="AGENT", help=f"the agents, of {', '.join(baselines.AGENTS)}"
                            " (default: both)")
+        if "settings" in kind.options:
+            s.add_argument("--settings", nargs="+", choices=baselines.SETTINGS, default=None,
+                           metavar="SETTING", help="the agents' settings, of "
+                           f"{', '.join(baselines.SETTINGS)} (default: all)")
         if "episodes" in kind.options:
             s.add_argument("--episodes", type=cli.positive_int, default=None,
                            help="training episodes of each run (default: the grid's; a "

@@ -102,11 +102,11 @@ def run_name(domain, agent, setting, seed):
 
 
 class BaselineFigure(Kind):
-    """SAC and PPO, each with its default and its zoo setting, seeds 0..trials-1, against
-    fig2's het and gp runs at N = 10."""
+    """SAC and PPO, each with its default, zoo and normalized setting, seeds 0..trials-1,
+    against fig2's het and gp runs at N = 10."""
 
     trains = False  # --updates does not apply: the budget is --episodes
-    options = ("agents", "episodes")
+    options = ("agents", "settings", "episodes")
 
     def __init__(self, name, domains, help, paper, quick, source):
         # not one of the paper's experiments: ``hetpg-reproduce all`` leaves it out
@@ -119,7 +119,8 @@ class BaselineFigure(Kind):
 
     def scale_text(self):
         p, q = self.paper_scale, self.quick_scale
-        return (f"The grid: SAC and PPO, default and zoo settings, {p.trials} seeds, "
+        return (f"The grid: SAC and PPO, {', '.join(baselines.SETTINGS)} settings, "
+                f"{p.trials} seeds, "
                 f"{p.fixed['episodes']} training episodes (--quick: {q.trials} seed, "
                 f"{q.fixed['episodes']} episodes).")
 
@@ -132,9 +133,10 @@ class BaselineFigure(Kind):
                                       "come from fig2)", list(models))
 
     def build(self, domain=None, quick=False, trials=None, updates=None, trajectories=None,
-              models=None, agents=None, episodes=None):
+              models=None, agents=None, settings=None, episodes=None):
         """As ``Kind.build``; `agents` picks of ``hetpg.baselines.AGENTS`` (default both),
-        `episodes` the budget (default the scale's; a run extends to a larger one)."""
+        `settings` of ``hetpg.baselines.SETTINGS`` (default all), `episodes` the budget
+        (default the scale's; a run extends to a larger one)."""
         if updates is not None:
             raise checks.SettingError("updates", "no U for baselines (use --episodes)", updates)
         self.check_options(trajectories, models)
@@ -148,6 +150,11 @@ class BaselineFigure(Kind):
             agents = tuple(checks.choice("agents", a, baselines.AGENTS) for a in agents)
             if not agents:
                 raise checks.SettingError("agents", "at least one agent", agents)
+        if settings is not None:
+            settings = tuple(checks.choice("settings", s, baselines.SETTINGS)
+                             for s in settings)
+            if not settings:
+                raise checks.SettingError("settings", "at least one setting", settings)
         scale = self.scale(quick)
         fixed = dict(scale.fixed)
         if episodes is not None:
@@ -155,18 +162,21 @@ class BaselineFigure(Kind):
         return [self._experiment(d, quick, trials or scale.trials,
                                  [a for a in baselines.AGENTS if a in (agents or
                                                                       baselines.AGENTS)],
+                                 [s for s in baselines.SETTINGS if s in (settings or
+                                                                        baselines.SETTINGS)],
                                  fixed) for d in names]
 
-    def _experiment(self, domain, quick, trials, agents, fixed):
+    def _experiment(self, domain, quick, trials, agents, settings, fixed):
         baselines.Settings(domain=domain, **fixed)  # the budget's checks, before any run
         name = self.experiment_name(domain, quick)
         points = [sweeps.Point(name, run_name(domain, a, s, t), BaselineTask,
                                dict(fixed, domain=domain, agent=a, setting=s, seed=t))
-                  for a in agents for s in baselines.SETTINGS for t in range(trials)]
+                  for a in agents for s in settings for t in range(trials)]
         return Experiment(self, domain, name, points, None, quick)
 
     def covering(self, experiment):
-        """`experiment` with every point of its whole grid (both agents) after its own."""
+        """`experiment` with every point of its whole grid (every agent and setting) after
+        its own."""
         (whole,) = self.build(experiment.domain, quick=experiment.quick)
         own = {p.key for p in experiment.points}
         return dataclasses.replace(experiment, points=experiment.points + [
