@@ -97,6 +97,17 @@ class BaselineTask:
                 f"episodes, closest approach {m['closest_distance'][-1]:.1f} m")
 
 
+def _picked(name, chosen, allowed):
+    """Of `allowed`, in its order, those in `chosen` (None: all); SettingError naming `name`
+    for an unknown value or an empty choice."""
+    if chosen is None:
+        return tuple(allowed)
+    chosen = [checks.choice(name, value, allowed) for value in chosen]
+    if not chosen:
+        raise checks.SettingError(name, f"at least one {name[:-1]}", chosen)
+    return tuple(value for value in allowed if value in chosen)
+
+
 def run_name(domain, agent, setting, seed):
     return f"{domain}-{agent}-{setting}-s{seed}"
 
@@ -146,25 +157,14 @@ class BaselineFigure(Kind):
             checks.positive_int("trials", trials)
             if trials > MAX_TRIALS:
                 raise checks.SettingError("trials", f"at most {MAX_TRIALS}", trials)
-        if agents is not None:
-            agents = tuple(checks.choice("agents", a, baselines.AGENTS) for a in agents)
-            if not agents:
-                raise checks.SettingError("agents", "at least one agent", agents)
-        if settings is not None:
-            settings = tuple(checks.choice("settings", s, baselines.SETTINGS)
-                             for s in settings)
-            if not settings:
-                raise checks.SettingError("settings", "at least one setting", settings)
+        agents = _picked("agents", agents, baselines.AGENTS)
+        settings = _picked("settings", settings, baselines.SETTINGS)
         scale = self.scale(quick)
         fixed = dict(scale.fixed)
         if episodes is not None:
             fixed["episodes"] = episodes
-        return [self._experiment(d, quick, trials or scale.trials,
-                                 [a for a in baselines.AGENTS if a in (agents or
-                                                                      baselines.AGENTS)],
-                                 [s for s in baselines.SETTINGS if s in (settings or
-                                                                        baselines.SETTINGS)],
-                                 fixed) for d in names]
+        return [self._experiment(d, quick, trials or scale.trials, agents, settings, fixed)
+                for d in names]
 
     def _experiment(self, domain, quick, trials, agents, settings, fixed):
         baselines.Settings(domain=domain, **fixed)  # the budget's checks, before any run
