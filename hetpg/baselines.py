@@ -27,7 +27,8 @@ Settings (``SETTINGS``): "default", the agent's documented defaults; "zoo", the 
 tuned setting of rl-baselines3-zoo for the task most like ours (a short-horizon continuous
 control task with a dense quadratic cost): SAC's Pendulum-v1 entry (learning rate 1e-3) and
 PPO's Reacher-v2 entry (a reaching task rewarded by the distance to a target; with
-``VecNormalize`` of observations and rewards, as the zoo's ``normalize: true``);
+``VecNormalize`` of observations and rewards, as the zoo's ``normalize: true``, its discount
+the entry's gamma as the zoo's own training script sets it);
 "normalized", the documented defaults under stable-baselines3's own ``VecNormalize`` of
 observations and rewards (its defaults), the wrapper an SB3 user adds when the reward's scale
 is far from 1 (the point robot's is -722 a step at the start). It is ours, not a published
@@ -71,7 +72,11 @@ METRICS = "metrics.csv"
 CHECKPOINT = "checkpoint.pt"
 LOCK = ".lock"
 FORMAT = "hetpg.baseline"
-VERSION = 1
+VERSION = 2
+# Older versions this one still reads, each with the (agent, setting) pairs whose runs it trained
+# differently (refused). 2: the zoo PPO's VecNormalize discounts rewards with the entry's gamma
+# (0.9), as rl-baselines3-zoo's ExperimentManager does; 1 left SB3's default 0.99.
+CHANGED_SINCE = {1: frozenset({("ppo", "zoo")})}
 METRIC_COLUMNS = ("update", "episodes", "timesteps", "true_return", "final_distance",
                   "closest_distance", "train_seconds")
 CHECKPOINT_SECONDS = 120.0  # at most this long of training is lost to a kill
@@ -82,7 +87,7 @@ CHECKPOINT_SECONDS = 120.0  # at most this long of training is lost to a kill
 OBSERVATION_LIMIT = 1000.0
 
 # rl-baselines3-zoo's hyperparams/sac.yml and ppo.yml (entries named in the module docstring);
-# "normalize" is the zoo's VecNormalize switch.
+# "normalize" is the zoo's VecNormalize switch (whose gamma is the entry's, ``make_agent``).
 ZOO = {
     "sac": dict(task="Pendulum-v1", normalize=False, kwargs=dict(learning_rate=1e-3)),
     "ppo": dict(task="Reacher-v2", normalize=True, kwargs=dict(
@@ -194,7 +199,11 @@ def make_agent(settings, stream=0):
         zoo = ZOO[settings.agent]
         kwargs, normalize = dict(zoo["kwargs"]), zoo["normalize"]
     if normalize:
-        vec = VecNormalize(vec, norm_obs=True, norm_reward=True)
+        # the return whose spread scales the rewards is discounted as the agent discounts:
+        # rl-baselines3-zoo passes an entry's gamma on ("Use the same discount factor as for
+        # the algorithm"); without one, both keep SB3's default 0.99
+        gamma = {"gamma": kwargs["gamma"]} if "gamma" in kwargs else {}
+        vec = VecNormalize(vec, norm_obs=True, norm_reward=True, **gamma)
     agent_class = {"sac": sb3.SAC, "ppo": sb3.PPO}[settings.agent]
     return agent_class("MlpPolicy", vec, seed=seed, device="cpu", verbose=0, **kwargs)
 
@@ -323,10 +332,17 @@ def read_config(folder):
     path = pathlib.Path(folder) / CONFIG
     try:
         config = files.read_json(path)
-        if config.get("format") != FORMAT or config.get("version") != VERSION:
+        version = config.get("version")
+        if config.get("format") != FORMAT or (version != VERSION and version not in CHANGED_SINCE):
             raise BaselineError(f"{path}: not a baseline run of format {FORMAT!r} version "
-                                f"{VERSION}")
-        return Settings(**config["settings"])
+                                f"{VERSION} (or {', '.join(map(str, CHANGED_SINCE))})")
+        settings = Settings(**config["settings"])
+        if version != VERSION and (settings.agent, settings.setting) in CHANGED_SINCE[version]:
+            raise BaselineError(
+                f"{path}: a version-{version} run of {settings.agent} {settings.setting!r}, "
+                f"which version {VERSION} trains differently (CHANGED_SINCE): remove its "
+                "directory to train it again")
+        return settings
     except files.FileFormatError as error:  # it names the file
         raise BaselineError(str(error)) from None
     except (OSError, KeyError, TypeError, ValueError) as error:

@@ -3,6 +3,7 @@ do, the learner's evaluation seeds, real SAC and PPO training, resume, a safe ch
 success rules of the tables on hand-made curves."""
 
 import dataclasses
+import json
 import math
 import pathlib
 import warnings
@@ -186,6 +187,35 @@ def test_another_runs_directory_and_a_foreign_checkpoint_are_refused(tmp_path):
     with pytest.raises(baselines.BaselineError, match="not a baseline checkpoint"):
         baselines.train(tmp_path, baselines.Settings(agent="ppo", seed=0, episodes=20))
     assert not (tmp_path / "ran").exists()
+
+
+def test_vecnormalize_discounts_as_the_agent_and_older_runs_of_a_changed_setting_are_refused(
+        tmp_path):
+    # rl-baselines3-zoo's ExperimentManager: "Use the same discount factor as for the
+    # algorithm" (normalize_kwargs["gamma"] = hyperparams["gamma"]); the zoo's PPO entry: 0.9
+    for agent, setting, gamma in [("ppo", "zoo", 0.9), ("ppo", "normalized", 0.99),
+                                  ("sac", "normalized", 0.99)]:
+        made = baselines.make_agent(baselines.Settings(agent=agent, setting=setting))
+        assert made.gamma == made.get_env().gamma == gamma
+    assert baselines.ZOO["ppo"]["kwargs"]["gamma"] == 0.9
+    # a version-1 run reads unless its setting trained differently before version 2
+    for agent, setting in [("sac", "zoo"), ("ppo", "zoo")]:
+        folder = tmp_path / f"{agent}-{setting}"
+        folder.mkdir()
+        settings = baselines.Settings(agent=agent, setting=setting, episodes=10)
+        (folder / baselines.CONFIG).write_text(json.dumps(dict(
+            format=baselines.FORMAT, version=1, settings=dataclasses.asdict(settings))))
+        if (agent, setting) in baselines.CHANGED_SINCE[1]:
+            with pytest.raises(baselines.BaselineError, match=(
+                    f"{baselines.CONFIG}: a version-1 run of ppo 'zoo', which version 2 "
+                    "trains differently .*remove its directory")):
+                baselines.read_config(folder)
+        else:
+            assert baselines.read_config(folder) == settings
+    (folder / baselines.CONFIG).write_text(json.dumps(dict(
+        format=baselines.FORMAT, version=0, settings=dataclasses.asdict(settings))))
+    with pytest.raises(baselines.BaselineError, match="not a baseline run of format"):
+        baselines.read_config(folder)
 
 
 def _trial(distances, returns=None):
