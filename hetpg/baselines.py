@@ -333,7 +333,7 @@ def read_config(folder):
     try:
         config = files.read_json(path)
         version = config.get("version")
-        if config.get("format") != FORMAT or (version != VERSION and version not in CHANGED_SINCE):
+        if config.get("format") != FORMAT or version not in (VERSION, *CHANGED_SINCE):
             raise BaselineError(f"{path}: not a baseline run of format {FORMAT!r} version "
                                 f"{VERSION} (or {', '.join(map(str, CHANGED_SINCE))})")
         settings = Settings(**config["settings"])

@@ -3,7 +3,6 @@ do, the learner's evaluation seeds, real SAC and PPO training, resume, a safe ch
 success rules of the tables on hand-made curves."""
 
 import dataclasses
-import json
 import math
 import pathlib
 import warnings
@@ -11,7 +10,7 @@ import warnings
 import numpy as np
 import pytest
 
-from hetpg import baselines, checks, domains
+from hetpg import baselines, checks, domains, files
 from hetpg.commands import reproduce
 from hetpg.experiments import registry
 from hetpg.experiments.baselines import _episodes_to_majority, _judge, budgets
@@ -199,23 +198,24 @@ def test_vecnormalize_discounts_as_the_agent_and_older_runs_of_a_changed_setting
         assert made.gamma == made.get_env().gamma == gamma
     assert baselines.ZOO["ppo"]["kwargs"]["gamma"] == 0.9
     # a version-1 run reads unless its setting trained differently before version 2
-    for agent, setting in [("sac", "zoo"), ("ppo", "zoo")]:
-        folder = tmp_path / f"{agent}-{setting}"
-        folder.mkdir()
-        settings = baselines.Settings(agent=agent, setting=setting, episodes=10)
-        (folder / baselines.CONFIG).write_text(json.dumps(dict(
-            format=baselines.FORMAT, version=1, settings=dataclasses.asdict(settings))))
-        if (agent, setting) in baselines.CHANGED_SINCE[1]:
-            with pytest.raises(baselines.BaselineError, match=(
-                    f"{baselines.CONFIG}: a version-1 run of ppo 'zoo', which version 2 "
-                    "trains differently .*remove its directory")):
-                baselines.read_config(folder)
-        else:
-            assert baselines.read_config(folder) == settings
-    (folder / baselines.CONFIG).write_text(json.dumps(dict(
-        format=baselines.FORMAT, version=0, settings=dataclasses.asdict(settings))))
-    with pytest.raises(baselines.BaselineError, match="not a baseline run of format"):
-        baselines.read_config(folder)
+    def write(folder, version, settings):
+        folder.mkdir(exist_ok=True)
+        files.write_json(folder / baselines.CONFIG, dict(
+            format=baselines.FORMAT, version=version, settings=dataclasses.asdict(settings)),
+            root=folder)
+
+    sac_zoo = baselines.Settings(agent="sac", setting="zoo", episodes=10)
+    write(tmp_path / "sac-zoo", 1, sac_zoo)
+    assert baselines.read_config(tmp_path / "sac-zoo") == sac_zoo
+    write(tmp_path / "ppo-zoo", 1, baselines.Settings(agent="ppo", setting="zoo", episodes=10))
+    with pytest.raises(baselines.BaselineError, match=(
+            f"{baselines.CONFIG}: a version-1 run of ppo 'zoo', which version 2 "
+            "trains differently .*remove its directory")):
+        baselines.read_config(tmp_path / "ppo-zoo")
+    for version in (0, [1]):
+        write(tmp_path / "sac-zoo", version, sac_zoo)
+        with pytest.raises(baselines.BaselineError, match="not a baseline run of format"):
+            baselines.read_config(tmp_path / "sac-zoo")
 
 
 def _trial(distances, returns=None):
