@@ -537,7 +537,11 @@ def baselines_figure(curves, radius=10.0, window=20, reference=None, title=None)
         ax.grid(alpha=0.3)
     for ax in (axes[0], axes[2]):
         ax.set_ylim(-0.03, 1.03)
-    axes[1].legend(loc="best", fontsize="small")
+    # one legend for the three panels, below them: inside a panel it covers the curves
+    handles, labels = axes[1].get_legend_handles_labels()
+    rows = -(-len(handles) // 9)
+    fig.legend(handles, labels, loc="lower center", ncol=-(-len(handles) // rows),
+               fontsize="small", frameon=False)
     fig.suptitle(title or "Model-free baselines")
-    fig.tight_layout()
+    fig.tight_layout(rect=(0.0, 0.045 * rows + 0.02, 1.0, 1.0))
     return fig
