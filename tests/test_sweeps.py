@@ -666,3 +666,33 @@ def test_sigterm_to_the_driver_stops_the_runs_and_leaks_nothing(tmp_path):
         assert time.time() < deadline, f"workers {_running(workers)} outlived the driver"
         time.sleep(0.1)
     assert not (results / "fig2-point-quick" / sweeps.store.LOCK).exists()
+
+
+INTEL_CPUINFO = """processor\t: 0
+vendor_id\t: GenuineIntel
+cpu family\t: 6
+model\t\t: 85
+model name\t: Intel(R) Xeon(R) Platinum 8259CL CPU @ 2.50GHz
+stepping\t: 7
+
+processor\t: 1
+vendor_id\t: GenuineIntel
+cpu family\t: 6
+model\t\t: 106
+model name\t: another CPU
+stepping\t: 6
+"""
+
+
+@pytest.mark.parametrize("cpuinfo, expected", [
+    (INTEL_CPUINFO,
+     "Intel(R) Xeon(R) Platinum 8259CL CPU @ 2.50GHz (family 6, model 85, stepping 7)"),
+    ("\nmodel name\t: AMD EPYC\ncpu family\t: 25\nmodel\t\t: 1\n",
+     "AMD EPYC (family 25, model 1)"),
+    ("processor\t: 0\nBogoMIPS\t: 50.00\nCPU part\t: 0xd0c\n", "aarch64"),
+    ("", "aarch64"),
+])
+def test_the_machine_string_tells_apart_cpus_that_share_a_name(cpuinfo, expected):
+    """Two EPYC generations are both "AMD EPYC": the family, model and stepping of the first
+    processor (not a later one) are what tell them apart; without a model name, the default."""
+    assert sweeps.points.cpu_model(cpuinfo, default="aarch64") == expected

@@ -84,14 +84,33 @@ def run_point(point, work, on_update=None):
 
 
 def machine():
-    """The machine in one line: CPU model, usable cores, OS."""
-    model = platform.processor() or platform.machine()
+    """The machine in one line: CPU model with its family, model and stepping, usable cores, OS.
+
+    The numbers tell apart CPUs that share a model name ("AMD EPYC" covers several
+    generations), which can change an optimiser's path."""
+    cpuinfo = ""
     with contextlib.suppress(OSError):
-        for line in pathlib.Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                model = line.split(":", 1)[1].strip()
+        cpuinfo = pathlib.Path("/proc/cpuinfo").read_text()
+    name = cpu_model(cpuinfo, default=platform.processor() or platform.machine())
+    return f"{name}, {default_workers()} cores, {platform.system()} {platform.machine()}"
+
+
+def cpu_model(cpuinfo, default="unknown CPU"):
+    """The first processor of /proc/cpuinfo text `cpuinfo` as "NAME (family F, model M,
+    stepping S)", leaving out the fields it lacks; NAME is `default` without a model name."""
+    fields = {}
+    for line in cpuinfo.splitlines():
+        if not line.strip():
+            if fields:
                 break
-    return f"{model}, {default_workers()} cores, {platform.system()} {platform.machine()}"
+            continue
+        key, _, value = line.partition(":")
+        fields.setdefault(key.strip(), value.strip())
+    name = fields.get("model name") or default
+    ids = [f"{label} {fields[key]}" for key, label in
+           (("cpu family", "family"), ("model", "model"), ("stepping", "stepping"))
+           if fields.get(key)]
+    return f"{name} ({', '.join(ids)})" if ids else name
 
 
 def default_workers():
