@@ -49,7 +49,8 @@ directories, nothing in it can run code (SB3's own ``save`` pickles objects). A 
 continues from its checkpoint: the agent, its optimisers, its buffer and its counters are
 restored, the random streams are not, so a resumed run is a valid run of the same settings but
 not the bit-for-bit twin of an uninterrupted one (PPO also drops the part of a rollout it had
-collected). Needs the ``baselines`` extra: ``pip install "hetpg[baselines]"``.
+collected). A run stopped before its first trained episode (its checkpoint holds only the
+evaluation at 0 episodes) starts again as new, so it is the twin. Needs the ``baselines`` extra: ``pip install "hetpg[baselines]"``.
 """
 
 import dataclasses
@@ -392,6 +393,10 @@ def train(folder, settings, on_evaluation=None):
             if (folder / CHECKPOINT).is_file():
                 state, meta = _load_checkpoint(folder)
                 rows = meta["rows"]
+                if rows and rows[-1]["episodes"] == 0:
+                    # stopped before its first trained episode: nothing is lost by starting
+                    # again, and a new start with stream 0 is the uninterrupted run's twin
+                    rows, state = [], None
         files.write_json(folder / CONFIG, _config(settings), root=folder)
         done = rows[-1]["episodes"] if rows else 0
         if done >= settings.episodes:

@@ -340,3 +340,31 @@ def test_a_resumed_agent_trains_on_new_episodes():
     first = [baselines.make_agent(settings, stream=s).get_env().reset() for s in (0, 0, 3)]
     np.testing.assert_array_equal(first[0], first[1])
     assert not np.allclose(first[0], first[2])
+
+
+def test_a_run_stopped_before_training_starts_again_as_the_uninterrupted_runs_twin(
+        tmp_path, monkeypatch):
+    """Its checkpoint holds only the evaluation at 0 episodes: continuing from it with reseeded
+    streams would make another run than the uninterrupted one for no training saved (found in
+    the 10x sweep: two point PPO runs stopped seconds after their start). The uninterrupted
+    run is the oracle, to the bit; a run stopped after training keeps its reseeded streams."""
+    monkeypatch.setattr(baselines, "CHECKPOINT_SECONDS", 0.0)  # a checkpoint per evaluation
+    settings = baselines.Settings(domain="point", agent="ppo", setting="normalized", seed=6,
+                                  episodes=30)
+    whole = baselines.train(tmp_path / "whole", settings)
+    strip = lambda rows: [{k: v for k, v in r.items() if k != "train_seconds"} for r in rows]
+
+    def stopped_at(k_stop, folder):
+        def stop(k, total):
+            if k == k_stop:
+                raise KeyboardInterrupt  # before that evaluation's checkpoint
+        with pytest.raises(KeyboardInterrupt):
+            baselines.train(folder, settings, on_evaluation=stop)
+        done = torch.load(folder / baselines.CHECKPOINT, weights_only=True)["num_timesteps"]
+        return done, strip(baselines.train(folder, settings))
+
+    done, again = stopped_at(1, tmp_path / "before")
+    assert done == 0 and again == strip(whole)
+    done, later = stopped_at(2, tmp_path / "after")
+    assert done == 10 * domains.get("point").horizon
+    assert later[:2] == strip(whole)[:2] and later[2:] != strip(whole)[2:]
