@@ -50,7 +50,8 @@ continues from its checkpoint: the agent, its optimisers, its buffer and its cou
 restored, the random streams are not, so a resumed run is a valid run of the same settings but
 not the bit-for-bit twin of an uninterrupted one (PPO also drops the part of a rollout it had
 collected). A run stopped before its first trained episode (its checkpoint holds only the
-evaluation at 0 episodes) starts again as new, so it is the twin. Needs the ``baselines`` extra: ``pip install "hetpg[baselines]"``.
+evaluation at 0 episodes) starts again as new, so it is the twin. Needs the ``baselines``
+extra: ``pip install "hetpg[baselines]"``.
 """
 
 import dataclasses
