@@ -2,6 +2,7 @@
 driver, results that come back from nodes sharing no filesystem, atomic results folders, commits,
 and an engine that knows nothing of training."""
 
+import contextlib
 import json
 import os
 import pathlib
@@ -10,6 +11,7 @@ import signal
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 
 import numpy as np
@@ -666,6 +668,74 @@ def test_sigterm_to_the_driver_stops_the_runs_and_leaks_nothing(tmp_path):
         assert time.time() < deadline, f"workers {_running(workers)} outlived the driver"
         time.sleep(0.1)
     assert not (results / "fig2-point-quick" / sweeps.store.LOCK).exists()
+
+
+def test_sigusr1_to_the_group_lets_the_runs_in_flight_finish_and_starts_no_more(tmp_path):
+    """A stop request (kill -USR1, a scheduler's warning before its time limit) ends the session
+    without a run cut short; sent to the whole process group, it does not kill the workers."""
+    results, work = tmp_path / "results", tmp_path / "runs"
+    args = [*QUICK, "--updates", "2", "--workers", "2", "--results", str(results),
+            "--work", str(work)]
+    driver = subprocess.Popen([sys.executable, "-c", DRIVER, *args], stdout=subprocess.PIPE,
+                              stderr=subprocess.PIPE, text=True, cwd=OUTSIDE,
+                              start_new_session=True)
+    points = quick_points()  # the two het runs first (the longest), then the two gp runs
+    deadline = time.time() + 240
+    try:
+        while not all((work / p.key / runs.METRICS).is_file() for p in points[:2]):
+            assert driver.poll() is None and time.time() < deadline, driver.communicate()
+            time.sleep(0.02)
+        os.killpg(driver.pid, signal.SIGUSR1)
+        out, err = driver.communicate(timeout=240)
+    finally:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(driver.pid, signal.SIGKILL)
+        driver.wait()
+    assert driver.returncode == 0, err
+    assert "SIGUSR1: the runs in flight finish, no more start" in err, err
+    assert "2 of 4 runs finished in this session" in out, out
+    assert "stopped on request: 2 runs not started (the same command runs them)" in out, out
+    for point in points[:2]:  # finished whole, not cut short
+        assert len(runs.read_metrics(sweeps.results_folder(results, point))["update"]) == 3
+    for point in points[2:]:
+        assert not (work / point.key).exists() and not sweeps.results_folder(
+            results, point).exists(), point.key
+    (session,) = json.loads((results / "fig2-point-quick" / sweeps.SWEEP_LOG).read_text())[
+        "sessions"]
+    assert session["finished"] == 2
+    again = subprocess.run([sys.executable, "-c", DRIVER, *args], capture_output=True,
+                           text=True, timeout=300, cwd=OUTSIDE)
+    assert again.returncode == 0, again.stderr
+    assert "2 of 4 runs finished in this session (2 were already finished" in again.stdout
+    assert "stopped on request" not in again.stdout
+
+
+class StopTask:
+    """Sets the test's stop request from inside its first run (in-process), as a signal would."""
+
+    stop = None
+    check = staticmethod(lambda settings: None)
+    cost = staticmethod(lambda settings: 1.0)
+    finished = staticmethod(lambda point, folder: (folder / "ran.txt").is_file())
+    summary = staticmethod(lambda folder: "ran")
+
+    @classmethod
+    def run(cls, point, folder, on_update=None):
+        cls.stop.set()
+        return {"ran.txt": b"ran"}
+
+
+def test_a_stop_request_in_process_finishes_the_run_and_leaves_the_rest(tmp_path):
+    StopTask.stop = threading.Event()
+    points = [sweeps.Point("probe", f"p{i}", StopTask, {}) for i in range(3)]
+    report = sweeps.run_sweep(points, tmp_path / "r", tmp_path / "w", progress=False,
+                              stop=StopTask.stop)
+    assert report.finished == ["probe/p0"] and report.not_started == 2
+    assert report.lines()[-1] == ("stopped on request: 2 runs not started (the same command "
+                                  "runs them)")
+    rest = sweeps.run_sweep(points, tmp_path / "r", tmp_path / "w", progress=False)
+    assert rest.finished == ["probe/p1", "probe/p2"] and rest.skipped == 1
+    assert rest.not_started == 0 and "stopped" not in " ".join(rest.lines())
 
 
 INTEL_CPUINFO = """processor\t: 0

@@ -12,7 +12,9 @@ run they leave out and why. --commit commits each finished run's results folder 
 finishes (its files even where .gitignore ignores them), then the tables, the figure and the
 session log. --ray runs on a local Ray instance,
 --ray ADDRESS on a cluster (~ and $VARS in --work expand on each node). Without a --domain,
-every domain of the figure.
+every domain of the figure. SIGUSR1 to the driver (``kill -USR1 PID``, a scheduler's warning
+before its time limit) lets the runs in flight finish and starts no more; SIGTERM and Ctrl-C
+stop them at once.
 """
 
 import argparse
@@ -148,6 +150,27 @@ def _terminate_as_interrupt():
         signal.signal(signal.SIGTERM, previous)
 
 
+@contextlib.contextmanager
+def _stop_on_usr1(prog):
+    """A threading.Event that SIGUSR1 sets in the block (a request to end the session once the
+    runs in flight have finished); the signal's previous disposition after it."""
+    stop = threading.Event()
+    if threading.current_thread() is not threading.main_thread():
+        yield stop
+        return
+
+    def request(signum, frame):
+        if not stop.is_set():
+            print(f"{prog}: SIGUSR1: the runs in flight finish, no more start", file=sys.stderr,
+                  flush=True)
+        stop.set()
+    previous = signal.signal(signal.SIGUSR1, request)
+    try:
+        yield stop
+    finally:
+        signal.signal(signal.SIGUSR1, previous)
+
+
 def _warning_line(prog):
     def show(message, category, filename, lineno, file=None, line=None):
         print(f"{prog}: warning: {message}", file=sys.stderr if file is None else file)
@@ -171,11 +194,13 @@ def main(argv=None):
         except sweeps.SweepError as error:
             p.error(f"argument --ray: {error}" if args.ray else str(error))
         try:
-            with warnings.catch_warnings(), _terminate_as_interrupt():
+            with (warnings.catch_warnings(), _terminate_as_interrupt(),
+                  _stop_on_usr1(p.prog) as stop):
                 warnings.simplefilter("always", sweeps.SweepWarning)
                 warnings.showwarning = _warning_line(p.prog)
                 report = sweeps.run_sweep(points, args.results, args.work, backend,
-                                          commit_runs=args.commit, progress=not args.no_progress)
+                                          commit_runs=args.commit, progress=not args.no_progress,
+                                          stop=stop)
         except (sweeps.BackendError, sweeps.StoreError) as error:  # mid-sweep: runs are kept
             p.exit(1, f"{p.prog}: error: {error}\n")
         except (sweeps.SweepError, checks.SettingError) as error:

@@ -14,10 +14,12 @@ import concurrent.futures
 import concurrent.futures.process
 import contextlib
 import multiprocessing
+import multiprocessing.forkserver
 import os
 import pathlib
 import re
 import select
+import signal
 import socket
 import tempfile
 import threading
@@ -102,6 +104,15 @@ class ProcessPool:
     def __init__(self, workers):
         start = time.perf_counter()
         context = multiprocessing.get_context("forkserver")
+        # SIGUSR1 asks hetpg-reproduce's driver to end its session once the runs in flight are
+        # done. Sent to the process group, it must not kill (its default action) the pool's
+        # helpers or workers: the forkserver and the resource tracker start here with it
+        # blocked, and they and the workers forked from them keep the block.
+        previous = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGUSR1})
+        try:
+            multiprocessing.forkserver.ensure_running()
+        finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, previous)
         self.executor = concurrent.futures.ProcessPoolExecutor(
             workers, mp_context=context, initializer=_worker_start, initargs=(os.getpid(),))
         self.capacity = workers

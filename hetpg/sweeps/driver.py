@@ -3,7 +3,9 @@ first) on a backend, and writes (and commits) each one's results as it arrives; 
 :class:`Report`.
 
 A point is finished when its task says its results folder holds it; a restarted sweep skips
-those and the task resumes the others from their work directories.
+those and the task resumes the others from their work directories. A sweep asked to stop
+(`stop`) starts no more points and ends when those running have finished, so that a session
+can end without a run cut short.
 """
 
 import contextlib
@@ -37,6 +39,7 @@ class Report:
     run_seconds: list  # per finished point, where it ran
     overhead_seconds: list  # per finished point: submit-to-written minus run time
     backend: str
+    not_started: int = 0  # points left for the next session by a stop request
 
     def lines(self):
         """The sweep's summary for a terminal."""
@@ -51,6 +54,9 @@ class Report:
                 f"{1000 * over / len(self.finished):.0f} ms (a worker's first run includes "
                 f"its start), {100 * over / max(run, 1e-9):.2f} % of the runs' {run:.1f} s; "
                 f"backend start-up {self.startup_seconds:.2f} s")
+        if self.not_started:
+            text.append(f"stopped on request: {self.not_started} runs not started (the same "
+                        "command runs them)")
         text += [f"FAILED {key}: {error}" for key, error in self.failed.items()]
         return text
 
@@ -65,13 +71,15 @@ def pending_points(points, results):
 
 
 def run_sweep(points, results="results", work="runs", backend=None, commit_runs=False,
-              progress=True):
+              progress=True, stop=None):
     """Runs every unfinished point of `points`; a :class:`Report`.
 
     results, work: the results and work roots (a `work` with ~ or $VARS is expanded where each
     task runs; otherwise it is made absolute here). backend: :func:`make_backend`'s (default:
     in-process). commit_runs: commit each finished results folder to git. A session with
-    nothing to run leaves sweep.json as it was.
+    nothing to run leaves sweep.json as it was. stop: a :class:`threading.Event` (anything
+    with ``is_set()``); once it is set no point starts, the running ones finish and are
+    written, and the sweep returns with ``Report.not_started`` counting the rest.
 
     Refused (SweepError) before anything runs: an experiment's results folder that is (or lies
     in, or holds) an experiment's work folder (a finished run's copy would replace the run);
@@ -100,7 +108,7 @@ def run_sweep(points, results="results", work="runs", backend=None, commit_runs=
     with SweepLock(results, experiments):
         for experiment in experiments:
             read_sessions(results, experiment)
-        return _run(points, results, work, backend, commit_runs, progress, experiments)
+        return _run(points, results, work, backend, commit_runs, progress, experiments, stop)
 
 
 def check_apart(results, work, experiments):
@@ -116,7 +124,7 @@ def check_apart(results, work, experiments):
                                  "directory; choose folders apart")
 
 
-def _run(points, results, work, backend, commit_runs, progress, experiments):
+def _run(points, results, work, backend, commit_runs, progress, experiments, stop):
     remove_partial(results, experiments)
     todo, done = pending_points(points, results)
     if commit_runs:
@@ -139,9 +147,10 @@ def _run(points, results, work, backend, commit_runs, progress, experiments):
                desc="sweep", dynamic_ncols=True)
     running = {}  # handle -> (point, submitted at)
     queue = list(todo)
+    stopping = (lambda: False) if stop is None else stop.is_set
     try:
-        while queue or running:
-            while queue and len(running) < backend.capacity:
+        while (queue and not stopping()) or running:
+            while queue and len(running) < backend.capacity and not stopping():
                 point = queue.pop(0)
                 submitted = time.perf_counter()
                 on_update = _bar_updater(bar, point, submitted) if progress else None
@@ -178,6 +187,7 @@ def _run(points, results, work, backend, commit_runs, progress, experiments):
         with contextlib.suppress(StoreError):  # the error in flight says more
             _close_logs(bar, report, t0, logs)
         raise
+    report.not_started = len(queue)
     _close_logs(bar, report, t0, logs)
     backend.close()
     return report
