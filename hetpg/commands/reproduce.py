@@ -19,6 +19,7 @@ stop them at once.
 
 import argparse
 import contextlib
+import os
 import pathlib
 import signal
 import sys
@@ -160,9 +161,9 @@ def _stop_on_usr1(prog):
         return
 
     def request(signum, frame):
-        if not stop.is_set():
-            print(f"{prog}: SIGUSR1: the runs in flight finish, no more start", file=sys.stderr,
-                  flush=True)
+        if not stop.is_set():  # os.write: a print here may re-enter a write it interrupted
+            os.write(sys.stderr.fileno(),
+                     f"{prog}: SIGUSR1: the runs in flight finish, no more start\n".encode())
         stop.set()
     previous = signal.signal(signal.SIGUSR1, request)
     try:
