@@ -265,11 +265,13 @@ def test_a_results_folder_of_other_settings_is_refused_by_name(tmp_path, referen
     assert not (tmp_path / "runs").exists()
 
 
+GIT_IDENTITY = dict(GIT_AUTHOR_NAME="t", GIT_AUTHOR_EMAIL="t@example.com",
+                    GIT_COMMITTER_NAME="t", GIT_COMMITTER_EMAIL="t@example.com")
+
+
 def _git(repo, *args):
-    env = dict(os.environ, GIT_AUTHOR_NAME="t", GIT_AUTHOR_EMAIL="t@example.com",
-               GIT_COMMITTER_NAME="t", GIT_COMMITTER_EMAIL="t@example.com")
     return subprocess.run(["git", "-C", str(repo), *args], capture_output=True, text=True,
-                          env=env, check=True).stdout
+                          env=dict(os.environ, **GIT_IDENTITY), check=True).stdout
 
 
 def test_commit_makes_one_commit_per_finished_run(tmp_path, monkeypatch):
@@ -279,8 +281,7 @@ def test_commit_makes_one_commit_per_finished_run(tmp_path, monkeypatch):
     (repo / ".gitignore").write_text("runs/\n")
     (repo / "unrelated.txt").write_text("staged, not ours to commit\n")
     _git(repo, "add", "unrelated.txt")
-    for key, value in dict(GIT_AUTHOR_NAME="t", GIT_AUTHOR_EMAIL="t@example.com",
-                           GIT_COMMITTER_NAME="t", GIT_COMMITTER_EMAIL="t@example.com").items():
+    for key, value in GIT_IDENTITY.items():
         monkeypatch.setenv(key, value)
     points = grid("tiny", TrainTask, ["point"], ["het", "gp"], [2], 1, updates=1, n_samples=10,
                   max_iter=2)
@@ -595,8 +596,7 @@ def _repo(tmp_path, monkeypatch, ignore="runs/\n"):
     repo.mkdir()
     _git(repo, "init", "-q")
     (repo / ".gitignore").write_text(ignore)
-    for key, value in dict(GIT_AUTHOR_NAME="t", GIT_AUTHOR_EMAIL="t@example.com",
-                           GIT_COMMITTER_NAME="t", GIT_COMMITTER_EMAIL="t@example.com").items():
+    for key, value in GIT_IDENTITY.items():
         monkeypatch.setenv(key, value)
     return repo
 
@@ -674,11 +674,13 @@ def test_sigusr1_to_the_group_lets_the_runs_in_flight_finish_and_starts_no_more(
     """A stop request (kill -USR1, a scheduler's warning before its time limit) ends the session
     without a run cut short; sent to the whole process group, it does not kill the workers."""
     results, work = tmp_path / "results", tmp_path / "runs"
-    args = [*QUICK, "--updates", "2", "--workers", "2", "--results", str(results),
-            "--work", str(work)]
+    updates = 8  # time enough between the two runs' first metrics and the first one's end
+    args = [*QUICK, "--updates", str(updates), "--workers", "2", "--results", str(results),
+            "--work", str(work), "--commit"]
+    _git(tmp_path, "init", "-q")  # --commit: git runs in the process group too
     driver = subprocess.Popen([sys.executable, "-c", DRIVER, *args], stdout=subprocess.PIPE,
                               stderr=subprocess.PIPE, text=True, cwd=OUTSIDE,
-                              start_new_session=True)
+                              start_new_session=True, env=dict(os.environ, **GIT_IDENTITY))
     points = quick_points()  # the two het runs first (the longest), then the two gp runs
     deadline = time.time() + 240
     try:
@@ -696,18 +698,39 @@ def test_sigusr1_to_the_group_lets_the_runs_in_flight_finish_and_starts_no_more(
     assert "2 of 4 runs finished in this session" in out, out
     assert "stopped on request: 2 runs not started (the same command runs them)" in out, out
     for point in points[:2]:  # finished whole, not cut short
-        assert len(runs.read_metrics(sweeps.results_folder(results, point))["update"]) == 3
+        assert len(runs.read_metrics(sweeps.results_folder(results, point))["update"]) == (
+            updates + 1)
     for point in points[2:]:
         assert not (work / point.key).exists() and not sweeps.results_folder(
             results, point).exists(), point.key
     (session,) = json.loads((results / "fig2-point-quick" / sweeps.SWEEP_LOG).read_text())[
         "sessions"]
-    assert session["finished"] == 2
+    assert session["finished"] == 2 and session["not_started"] == 2
+    assert "fig2-point-quick/point-het-n2-t1" in _git(tmp_path, "log", "--format=%s")
     again = subprocess.run([sys.executable, "-c", DRIVER, *args], capture_output=True,
-                           text=True, timeout=300, cwd=OUTSIDE)
+                           text=True, timeout=300, cwd=OUTSIDE,
+                           env=dict(os.environ, **GIT_IDENTITY))
     assert again.returncode == 0, again.stderr
     assert "2 of 4 runs finished in this session (2 were already finished" in again.stdout
     assert "stopped on request" not in again.stdout
+
+
+def test_processes_started_with_the_stop_signal_blocked_survive_it():
+    """The pool's helpers and git start this way; a process started without it dies of it."""
+    with sweeps.points.stop_signal_blocked():
+        kept = subprocess.Popen(["sleep", "30"])
+    plain = subprocess.Popen(["sleep", "30"])
+    try:
+        for child in (kept, plain):
+            child.send_signal(sweeps.STOP_SIGNAL)
+        assert plain.wait(timeout=10) == -sweeps.STOP_SIGNAL
+        with pytest.raises(subprocess.TimeoutExpired):
+            kept.wait(timeout=0.5)
+    finally:
+        for child in (kept, plain):
+            child.kill()
+            child.wait()
+    assert sweeps.STOP_SIGNAL not in signal.pthread_sigmask(signal.SIG_BLOCK, [])
 
 
 class StopTask:

@@ -161,15 +161,19 @@ def _stop_on_usr1(prog):
         return
 
     def request(signum, frame):
-        if not stop.is_set():  # os.write: a print here may re-enter a write it interrupted
+        if stop.is_set():
+            return
+        stop.set()
+        # os.write: a print here may re-enter the write it interrupted; and no error of
+        # stderr's may reach the sweep the handler interrupted
+        with contextlib.suppress(Exception):
             os.write(sys.stderr.fileno(),
                      f"{prog}: SIGUSR1: the runs in flight finish, no more start\n".encode())
-        stop.set()
-    previous = signal.signal(signal.SIGUSR1, request)
+    previous = signal.signal(sweeps.STOP_SIGNAL, request)
     try:
         yield stop
     finally:
-        signal.signal(signal.SIGUSR1, previous)
+        signal.signal(sweeps.STOP_SIGNAL, previous)
 
 
 def _warning_line(prog):
@@ -183,6 +187,12 @@ def main(argv=None):
     args = p.parse_args(argv)
     if args.results is None:
         args.results = QUICK_RESULTS if args.quick else RESULTS
+    # from the backend's start to the tables' commit: a stop request never kills the driver
+    with _stop_on_usr1(p.prog) as stop:
+        return _reproduce(p, args, stop)
+
+
+def _reproduce(p, args, stop):
     try:
         built = build_experiments(args)
     except checks.SettingError as error:
@@ -195,8 +205,7 @@ def main(argv=None):
         except sweeps.SweepError as error:
             p.error(f"argument --ray: {error}" if args.ray else str(error))
         try:
-            with (warnings.catch_warnings(), _terminate_as_interrupt(),
-                  _stop_on_usr1(p.prog) as stop):
+            with warnings.catch_warnings(), _terminate_as_interrupt():
                 warnings.simplefilter("always", sweeps.SweepWarning)
                 warnings.showwarning = _warning_line(p.prog)
                 report = sweeps.run_sweep(points, args.results, args.work, backend,

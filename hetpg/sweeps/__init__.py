@@ -28,14 +28,14 @@ finished folder (and its experiment's sweep.json) to git as it arrives.
 from hetpg.sweeps.backends import InProcess, ProcessPool, Ray, make_backend, ray_endpoint
 from hetpg.sweeps.commits import check_committable, commit, uncommitted
 from hetpg.sweeps.driver import Report, check_apart, pending_points, run_sweep
-from hetpg.sweeps.points import (BackendError, Outcome, Point, SweepError, SweepWarning,
-                                 default_workers, machine, run_point, work_path)
+from hetpg.sweeps.points import (STOP_SIGNAL, BackendError, Outcome, Point, SweepError,
+                                 SweepWarning, default_workers, machine, run_point, work_path)
 from hetpg.sweeps.store import (RUN_INFO, SWEEP_LOG, StoreError, SweepLock, read_run_info,
                                 read_sessions, remove_partial, results_folder, write_results)
 
 __all__ = ["BackendError", "InProcess", "Outcome", "Point", "ProcessPool", "RUN_INFO", "Ray",
-           "Report", "SWEEP_LOG", "StoreError", "SweepError", "SweepLock", "SweepWarning",
-           "check_apart", "check_committable", "commit", "default_workers", "machine",
-           "make_backend", "pending_points", "ray_endpoint", "read_run_info", "read_sessions",
-           "remove_partial", "results_folder", "run_point", "run_sweep", "uncommitted",
-           "work_path", "write_results"]
+           "Report", "STOP_SIGNAL", "SWEEP_LOG", "StoreError", "SweepError", "SweepLock",
+           "SweepWarning", "check_apart", "check_committable", "commit", "default_workers",
+           "machine", "make_backend", "pending_points", "ray_endpoint", "read_run_info",
+           "read_sessions", "remove_partial", "results_folder", "run_point", "run_sweep",
+           "uncommitted", "work_path", "write_results"]

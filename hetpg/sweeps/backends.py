@@ -19,14 +19,14 @@ import os
 import pathlib
 import re
 import select
-import signal
 import socket
 import tempfile
 import threading
 import time
 
 from hetpg import runtime
-from hetpg.sweeps.points import BackendError, SweepError, default_workers, run_point
+from hetpg.sweeps.points import (BackendError, SweepError, default_workers, run_point,
+                                 stop_signal_blocked)
 
 
 class InProcess:
@@ -104,15 +104,10 @@ class ProcessPool:
     def __init__(self, workers):
         start = time.perf_counter()
         context = multiprocessing.get_context("forkserver")
-        # SIGUSR1 asks hetpg-reproduce's driver to end its session once the runs in flight are
-        # done. Sent to the process group, it must not kill (its default action) the pool's
-        # helpers or workers: the forkserver and the resource tracker start here with it
-        # blocked, and they and the workers forked from them keep the block.
-        previous = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGUSR1})
-        try:
+        # The forkserver and the resource tracker start here with the stop signal blocked; they
+        # and the workers forked from them keep the block (CPython resets no signal mask).
+        with stop_signal_blocked():
             multiprocessing.forkserver.ensure_running()
-        finally:
-            signal.pthread_sigmask(signal.SIG_SETMASK, previous)
         self.executor = concurrent.futures.ProcessPoolExecutor(
             workers, mp_context=context, initializer=_worker_start, initargs=(os.getpid(),))
         self.capacity = workers

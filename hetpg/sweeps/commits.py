@@ -10,12 +10,14 @@ import pathlib
 import subprocess
 import time
 
-from hetpg.sweeps.points import SweepError
+from hetpg.sweeps.points import SweepError, stop_signal_blocked
 from hetpg.sweeps.store import SWEEP_LOG, results_folder
 
 
 def _git(results, *args):
-    return subprocess.run(["git", "-C", str(results), *args], capture_output=True, text=True)
+    with stop_signal_blocked():  # a stop request to the group must not kill git mid-commit
+        return subprocess.run(["git", "-C", str(results), *args], capture_output=True,
+                              text=True)
 
 
 def check_committable(results):

@@ -55,7 +55,8 @@ class Report:
                 f"its start), {100 * over / max(run, 1e-9):.2f} % of the runs' {run:.1f} s; "
                 f"backend start-up {self.startup_seconds:.2f} s")
         if self.not_started:
-            text.append(f"stopped on request: {self.not_started} runs not started (the same "
+            runs = "run" if self.not_started == 1 else "runs"
+            text.append(f"stopped on request: {self.not_started} {runs} not started (the same "
                         "command runs them)")
         text += [f"FAILED {key}: {error}" for key, error in self.failed.items()]
         return text
@@ -188,6 +189,8 @@ def _run(points, results, work, backend, commit_runs, progress, experiments, sto
             _close_logs(bar, report, t0, logs)
         raise
     report.not_started = len(queue)
+    for point in queue:  # left by a stop request
+        logs[point.experiment].record["not_started"] += 1
     _close_logs(bar, report, t0, logs)
     backend.close()
     return report

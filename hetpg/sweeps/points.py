@@ -7,6 +7,7 @@ import os
 import pathlib
 import platform
 import re
+import signal
 import time
 
 
@@ -81,6 +82,23 @@ def run_point(point, work, on_update=None):
     folder = work_path(work) / point.experiment / point.name
     files = point.task.run(point, folder, on_update)
     return Outcome(point.key, files, time.perf_counter() - start, machine())
+
+
+# The signal that asks a driver to end its session once its runs in flight are done
+# (hetpg-reproduce); the processes a driver starts must survive it when it is sent to the group.
+STOP_SIGNAL = signal.SIGUSR1
+
+
+@contextlib.contextmanager
+def stop_signal_blocked():
+    """Blocks STOP_SIGNAL in this thread for the block. Processes started in it inherit the block
+    (the pool's helpers, git), so a stop request sent to the whole process group does not kill
+    them (its default action); one that arrives meanwhile reaches this process afterwards."""
+    previous = signal.pthread_sigmask(signal.SIG_BLOCK, {STOP_SIGNAL})
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, previous)
 
 
 def machine():

@@ -37,7 +37,8 @@ SESSION = schema.record(
     dict(wall_seconds=schema.SECONDS, finished=schema.COUNT),
     dict(started=schema.TEXT, backend=schema.TEXT, machine=schema.TEXT,
          startup_seconds=schema.SECONDS, skipped=schema.COUNT, failed=schema.COUNT,
-         run_seconds=schema.SECONDS, overhead_seconds=schema.SECONDS))
+         run_seconds=schema.SECONDS, overhead_seconds=schema.SECONDS,
+         not_started=schema.COUNT))
 SESSIONS = schema.record(dict(sessions=schema.list_of(SESSION)))
 # What run_info writes.
 RUN_RECORD = schema.record(dict(seconds=schema.SECONDS, machine=schema.TEXT),
@@ -127,7 +128,7 @@ class SessionLog:
         self.record = dict(started=started, backend=backend.description, machine=machine(),
                            startup_seconds=round(backend.startup_seconds, 3), wall_seconds=0.0,
                            finished=0, skipped=0, failed=0, run_seconds=0.0,
-                           overhead_seconds=0.0)
+                           overhead_seconds=0.0, not_started=0)
         self.t0 = time.perf_counter()
 
     def update(self, **changes):
