@@ -733,6 +733,28 @@ def test_processes_started_with_the_stop_signal_blocked_survive_it():
     assert sweeps.STOP_SIGNAL not in signal.pthread_sigmask(signal.SIG_BLOCK, [])
 
 
+def test_the_cli_signal_handlers_hold_in_their_block_only_and_only_in_the_main_thread():
+    """SIGUSR1 sets the stop request inside the block and the earlier disposition is back after
+    it; SIGTERM raises as an interrupt inside its block; off the main thread both are no-ops."""
+    before = signal.getsignal(sweeps.STOP_SIGNAL), signal.getsignal(signal.SIGTERM)
+    with reproduce._stop_on_usr1("prog") as stop, reproduce._terminate_as_interrupt():
+        os.kill(os.getpid(), sweeps.STOP_SIGNAL)
+        assert stop.wait(timeout=5)
+        with pytest.raises(reproduce._Terminated):
+            os.kill(os.getpid(), signal.SIGTERM)
+            time.sleep(5)  # the handler runs at the next bytecode; never reached
+    assert (signal.getsignal(sweeps.STOP_SIGNAL), signal.getsignal(signal.SIGTERM)) == before
+    seen = []
+
+    def elsewhere():
+        with reproduce._stop_on_usr1("prog") as stop, reproduce._terminate_as_interrupt():
+            seen.append((stop.is_set(), signal.getsignal(sweeps.STOP_SIGNAL)))
+    thread = threading.Thread(target=elsewhere)
+    thread.start()
+    thread.join()
+    assert seen == [(False, before[0])]
+
+
 class StopTask:
     """Sets the test's stop request from inside its first run (in-process), as a signal would."""
 

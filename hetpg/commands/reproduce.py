@@ -134,21 +134,26 @@ class _Terminated(BaseException):
 
 
 @contextlib.contextmanager
+def _handling(signum, handler):
+    """`handler` for signal `signum` in the block, the previous disposition after it; nothing
+    outside the main thread (where Python runs no handlers and signal.signal raises)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signum, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signum, previous)
+
+
 def _terminate_as_interrupt():
     """SIGTERM raises _Terminated in the block, so that the sweep stops its runs and the pool
     closes its queues as on SIGINT (killed outright, the driver left the workers running and
     the resource tracker reporting "leaked semaphore objects")."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-
     def stop(signum, frame):
         raise _Terminated()
-    previous = signal.signal(signal.SIGTERM, stop)
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGTERM, previous)
+    return _handling(signal.SIGTERM, stop)
 
 
 @contextlib.contextmanager
@@ -156,9 +161,6 @@ def _stop_on_usr1(prog):
     """A threading.Event that SIGUSR1 sets in the block (a request to end the session once the
     runs in flight have finished); the signal's previous disposition after it."""
     stop = threading.Event()
-    if threading.current_thread() is not threading.main_thread():
-        yield stop
-        return
 
     def request(signum, frame):
         if stop.is_set():
@@ -169,11 +171,8 @@ def _stop_on_usr1(prog):
         with contextlib.suppress(Exception):
             os.write(sys.stderr.fileno(),
                      f"{prog}: SIGUSR1: the runs in flight finish, no more start\n".encode())
-    previous = signal.signal(sweeps.STOP_SIGNAL, request)
-    try:
+    with _handling(sweeps.STOP_SIGNAL, request):
         yield stop
-    finally:
-        signal.signal(sweeps.STOP_SIGNAL, previous)
 
 
 def _warning_line(prog):
