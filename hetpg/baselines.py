@@ -47,11 +47,16 @@ The checkpoint is a ``torch.save`` of tensors, numbers and strings only, read ba
 ``torch.load(weights_only=True)``, which refuses anything else: like the learner's run
 directories, nothing in it can run code (SB3's own ``save`` pickles objects). A resumed run
 continues from its checkpoint: the agent, its optimisers, its buffer and its counters are
-restored, the random streams are not, so a resumed run is a valid run of the same settings but
-not the bit-for-bit twin of an uninterrupted one (PPO also drops the part of a rollout it had
-collected). A run stopped before its first trained episode (its checkpoint holds only the
-evaluation at 0 episodes) starts again as new, so it is the twin. Needs the ``baselines``
-extra: ``pip install "hetpg[baselines]"``.
+restored. SAC's checkpoints are taken at an episode's start, between two rollouts, and hold
+every random stream too (torch's, numpy's global one that samples the replay buffer, the
+task's, the USBL plugin's [seed, counter], the action space's) with the env's state: a resumed
+SAC run, or one continued to a larger budget, is the bit-for-bit twin of the uninterrupted run.
+PPO's checkpoint is taken at once, mid-rollout, and drops the part of the rollout it had
+collected; a resumed PPO run (and a SAC run from a checkpoint written before 2026-12-25, which
+lacks the streams) is reseeded (``make_agent``'s `stream`): a valid run of the same settings,
+not the uninterrupted one's twin. A run stopped before its first trained episode (its
+checkpoint holds only the evaluation at 0 episodes) starts again as new, so it is the twin.
+Needs the ``baselines`` extra: ``pip install "hetpg[baselines]"``.
 """
 
 import dataclasses
@@ -185,9 +190,10 @@ def make_env(domain_name, seed=None):
 
 def make_agent(settings, stream=0):
     """A new SB3 agent for `settings` on its (vectorised, maybe normalised) training env, its
-    random streams (agent and env) seeded ``seed + 1000003 stream``: 0 for a new run, the
-    evaluations done for a resumed one (whose streams are not restored: the same seed again
-    would replay the episodes it already trained on)."""
+    random streams (agent and env) seeded ``seed + 1000003 stream``: 0 for a new run (and a
+    SAC run resumed at an episode's start, whose streams are then put back), the evaluations
+    done for a resumed one whose checkpoint lacks them (the same seed again would replay the
+    episodes it already trained on)."""
     _, sb3, torch = _imports()
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.vec_env import VecNormalize
@@ -254,8 +260,91 @@ _BUFFER_FIELDS = ("observations", "next_observations", "actions", "rewards", "do
                   "timeouts")
 
 
-def _state(agent, meta):
-    """What ``_restore`` needs, as a weights-only-loadable dict."""
+def _suite_env(agent):
+    """The suite's Gymnasium env inside the agent's VecEnv (and Monitor and wrappers)."""
+    vec = agent.get_env()
+    return getattr(vec, "venv", vec).envs[0].unwrapped
+
+
+def _episode_start(agent):
+    """The training env at an episode's start and every random stream the agent draws from,
+    as weights-only-loadable values: what ``_continue_episode_start`` puts back so that the run
+    goes on as the uninterrupted one would, to the bit. Taken between two rollouts (after the
+    gradient step) when the last step ended an episode and the VecEnv has reset the env."""
+    import random
+
+    import torch
+
+    physics = _suite_env(agent)._env.physics
+    numpy_state = np.random.get_state()
+    task_state = _suite_env(agent).np_random.get_state()
+    vec = agent.get_env()
+    episode = dict(
+        streams=json.dumps(dict(
+            python=random.getstate(),
+            numpy=[numpy_state[0], *map(_plain, numpy_state[2:])],
+            task=[task_state[0], *map(_plain, task_state[2:])],
+            action_space=agent.action_space.np_random.bit_generator.state,
+            episode_num=int(agent._episode_num))),
+        torch=torch.get_rng_state(),
+        numpy_keys=torch.from_numpy(numpy_state[1].astype(np.int64)),
+        task_keys=torch.from_numpy(task_state[1].astype(np.int64)),
+        physics={name: torch.from_numpy(np.array(getattr(physics.data, name), np.float64))
+                 for name in _PHYSICS_FIELDS},
+        last_obs=torch.from_numpy(np.array(agent._last_obs)))
+    if hasattr(vec, "obs_rms"):
+        episode["original_obs"] = torch.from_numpy(np.array(agent._last_original_obs))
+        episode["returns"] = torch.from_numpy(np.array(vec.returns, np.float64))
+    return episode
+
+
+# The physics state an episode's start is put back with; plugin_state last (after a forward).
+_PHYSICS_FIELDS = ("qpos", "qvel", "act", "time", "plugin_state")
+
+
+def _plain(value):
+    return value.item() if isinstance(value, np.generic) else value
+
+
+def _continue_episode_start(agent, episode):
+    """Puts ``_episode_start``'s values into a new agent of the same settings whose env has
+    been reset once (the first reset SB3 would do), so that ``learn`` starts no new episode."""
+    import random
+
+    import torch
+
+    streams = json.loads(episode["streams"])
+    suite = _suite_env(agent)
+    physics = suite._env.physics
+    for name in _PHYSICS_FIELDS[:-1]:
+        value = episode["physics"][name].numpy()
+        if name == "time":
+            physics.data.time = float(value)
+        else:
+            getattr(physics.data, name)[:] = value
+    physics.forward()  # the derived quantities of that state; its sensors draw from the noise
+    physics.data.plugin_state[:] = episode["physics"]["plugin_state"].numpy()  # so: after it
+    version, internal, gauss = streams["python"]
+    random.setstate((version, tuple(internal), gauss))
+    name, *rest = streams["numpy"]
+    np.random.set_state((name, episode["numpy_keys"].numpy().astype(np.uint32), *rest))
+    name, *rest = streams["task"]
+    suite.np_random.set_state((name, episode["task_keys"].numpy().astype(np.uint32), *rest))
+    agent.action_space.np_random.bit_generator.state = streams["action_space"]
+    torch.set_rng_state(episode["torch"])
+    agent._episode_num = streams["episode_num"]
+    agent._last_obs = episode["last_obs"].numpy().copy()
+    agent._last_episode_starts = np.ones((1,), dtype=bool)
+    vec = agent.get_env()
+    if "original_obs" in episode:
+        agent._last_original_obs = episode["original_obs"].numpy().copy()
+        vec.old_obs = agent._last_original_obs.copy()
+        vec.returns = episode["returns"].numpy().copy()
+
+
+def _state(agent, meta, at_episode_start=False):
+    """What ``_restore`` needs, as a weights-only-loadable dict; `at_episode_start`: with
+    ``_episode_start``'s values too (SAC between rollouts, after an episode's end)."""
     import torch
 
     state = dict(meta=json.dumps(meta), params=agent.get_parameters(),
@@ -279,6 +368,8 @@ def _state(agent, meta):
             "ret_mean": torch.from_numpy(np.asarray(env.ret_rms.mean, np.float64)),
             "ret_var": torch.from_numpy(np.asarray(env.ret_rms.var, np.float64)),
             "ret_count": float(env.ret_rms.count)}
+    if at_episode_start:
+        state["episode"] = _episode_start(agent)
     return state
 
 
@@ -306,11 +397,11 @@ def _restore(agent, state):
         env.ret_rms.count = n["ret_count"]
 
 
-def _save_checkpoint(folder, agent, meta):
+def _save_checkpoint(folder, agent, meta, at_episode_start=False):
     import torch
 
     buffer = io.BytesIO()
-    torch.save(_state(agent, meta), buffer)
+    torch.save(_state(agent, meta, at_episode_start), buffer)
     files.write_atomic(folder / CHECKPOINT, lambda f: f.write(buffer.getvalue()), root=folder)
 
 
@@ -403,9 +494,16 @@ def train(folder, settings, on_evaluation=None):
         if done >= settings.episodes:
             _write_metrics(folder, rows)
             return rows
-        agent = make_agent(settings, stream=len(rows) if state is not None else 0)
+        # a checkpoint at an episode's start continues the run's own streams (the twin of the
+        # uninterrupted run); an older or a PPO one, stopped mid-rollout, is reseeded
+        exact = state is not None and "episode" in state
+        agent = make_agent(settings, stream=len(rows) if state is not None and not exact else 0)
+        if exact:
+            agent._last_obs = agent.get_env().reset()  # before _restore: VecNormalize counts it
         if state is not None:
             _restore(agent, state)
+        if exact:
+            _continue_episode_start(agent, state["episode"])
         horizon = domains.get(settings.domain).horizon
         clock = dict(train=rows[-1]["train_seconds"] if rows else 0.0,
                      since=time.perf_counter(), saved=time.perf_counter())
@@ -421,8 +519,8 @@ def train(folder, settings, on_evaluation=None):
                 on_evaluation(k, settings.evaluations)
             clock["since"] = time.perf_counter()
 
-        def checkpoint():
-            _save_checkpoint(folder, agent, dict(rows=rows))
+        def checkpoint(at_episode_start=False):
+            _save_checkpoint(folder, agent, dict(rows=rows), at_episode_start)
             clock["saved"] = time.perf_counter()
 
         if not rows:
@@ -430,16 +528,19 @@ def train(folder, settings, on_evaluation=None):
             checkpoint()
 
         # SAC stores a step's transition after the callback's step and trains after the
-        # rollout's end: its checkpoint waits for the rollout's end (then it lacks only that
-        # step's gradient step), and its last step is left to learn's own stop. PPO drops a
-        # partial rollout anyway: its checkpoint is taken at once.
+        # rollout's end: its checkpoint waits for the next rollout's start after an episode's
+        # end (then it holds the gradient step, the env has been reset, and the run continues
+        # from it as it would have gone on), and its last step is left to learn's own stop,
+        # whose final checkpoint is such a point too. PPO drops a partial rollout anyway: its
+        # checkpoint is taken at once.
         off_policy = settings.agent == "sac"
 
         class Evaluations(BaseCallback):
-            episodes, pending = done, False
+            episodes, pending, at_episode_start = done, False, False
 
             def _on_step(self):
                 ended = int(np.sum(self.locals["dones"]))
+                self.at_episode_start = bool(ended)
                 if not ended:
                     return True
                 self.episodes += ended
@@ -453,15 +554,15 @@ def train(folder, settings, on_evaluation=None):
                             checkpoint()
                 return off_policy or not final
 
-            def _on_rollout_end(self):
-                if self.pending:
-                    checkpoint()
+            def _on_rollout_start(self):
+                if self.pending and self.at_episode_start:
+                    checkpoint(at_episode_start=True)
                     self.pending = False
 
         remaining = (settings.episodes - done) * horizon
         agent.learn(total_timesteps=remaining, callback=Evaluations(),
                     reset_num_timesteps=False)
-        checkpoint()
+        checkpoint(at_episode_start=off_policy)  # learn's end: after the last gradient step
         if rows[-1]["episodes"] < settings.episodes:
             raise BaselineError(f"{folder}: training stopped at {rows[-1]['episodes']} "
                                 f"episodes of {settings.episodes}")

@@ -5,6 +5,7 @@ success rules of the tables on hand-made curves."""
 import dataclasses
 import math
 import pathlib
+import shutil
 import warnings
 
 import numpy as np
@@ -138,11 +139,11 @@ def test_a_normalized_runs_statistics_are_its_observations_and_survive_a_resume(
     np.testing.assert_allclose(norm["obs_mean"].numpy(), seen.mean(axis=0),
                                atol=2 * baselines.OBSERVATION_LIMIT / steps)
     assert np.all(norm["ret_var"].numpy() > 1.0)  # -0.1 d^2 a step: a return far from unit
-    # a resume continues the statistics, plus its own first reset (a fresh VecNormalize would
-    # count 10 episodes and one reset)
+    # a resume continues the statistics as the uninterrupted run does (a fresh VecNormalize
+    # would count 10 episodes and one reset; one that kept the resume's own reset, one more)
     baselines.train(tmp_path, dataclasses.replace(settings, episodes=30))
     more = torch.load(tmp_path / baselines.CHECKPOINT, weights_only=True)["normalize"]
-    assert more["obs_count"] == pytest.approx(30 * horizon + 2 + 1e-4, abs=1e-9)
+    assert more["obs_count"] == pytest.approx(30 * horizon + 1 + 1e-4, abs=1e-9)
     # the evaluation's policy acts on the normalised input
     agent = baselines.make_agent(settings)
     baselines._restore(agent, torch.load(tmp_path / baselines.CHECKPOINT, weights_only=True))
@@ -170,6 +171,41 @@ def test_an_interrupted_run_resumes_from_its_last_checkpoint(tmp_path, monkeypat
     assert len(baselines.read_metrics(tmp_path)["update"]) == 3
     rows = baselines.train(tmp_path, settings)
     assert [r["episodes"] for r in rows] == [0, 10, 20, 30, 40]
+
+
+@pytest.mark.parametrize("domain_name, setting", [("point", "normalized"), ("usv", "default")])
+def test_a_sac_run_stopped_or_continued_is_the_uninterrupted_runs_twin(
+        tmp_path, monkeypatch, domain_name, setting):
+    """SAC's checkpoints are taken at an episode's start with every random stream (torch,
+    numpy's global one of the replay buffer, the task's, the USBL plugin's counter, the action
+    space's) and the env's state: a run killed after one and resumed, or a finished run
+    continued to a larger budget, is the uninterrupted run to the bit (the oracle). Leaving out
+    any one of the torch, numpy, task or plugin streams changes the continuation (checked by
+    mutation on the point robot, 2026-12-25)."""
+    monkeypatch.setattr(baselines, "CHECKPOINT_SECONDS", 0.0)  # a checkpoint per evaluation
+    settings = baselines.Settings(domain=domain_name, agent="sac", setting=setting, seed=5,
+                                  episodes=20)
+    strip = lambda rows: [{k: v for k, v in r.items() if k != "train_seconds"} for r in rows]
+    whole = strip(baselines.train(tmp_path / "whole", settings))
+    assert len({r["true_return"] for r in whole}) == 3  # it learns something: rows differ
+
+    def stop(k, total):
+        if k == 2:
+            raise KeyboardInterrupt  # a kill after the checkpoint of 10 episodes
+    with pytest.raises(KeyboardInterrupt):
+        baselines.train(tmp_path / "killed", settings, on_evaluation=stop)
+    state = torch.load(tmp_path / "killed" / baselines.CHECKPOINT, weights_only=True)
+    assert state["num_timesteps"] == 10 * domains.get(domain_name).horizon
+    assert "episode" in state
+    if domain_name == "point":  # a checkpoint of before 2026-12-25, without the streams
+        shutil.copytree(tmp_path / "killed", tmp_path / "older")
+        del state["episode"]
+        torch.save(state, tmp_path / "older" / baselines.CHECKPOINT)
+        older = strip(baselines.train(tmp_path / "older", settings))
+        assert older[:2] == whole[:2] and older[2] != whole[2]  # resumed, reseeded
+    assert strip(baselines.train(tmp_path / "killed", settings)) == whole
+    baselines.train(tmp_path / "continued", dataclasses.replace(settings, episodes=10))
+    assert strip(baselines.train(tmp_path / "continued", settings)) == whole
 
 
 def test_another_runs_directory_and_a_foreign_checkpoint_are_refused(tmp_path):
