@@ -298,8 +298,10 @@ def _episode_start(agent):
     return episode
 
 
-# The physics state an episode's start is put back with; plugin_state last (after a forward).
-_PHYSICS_FIELDS = ("qpos", "qvel", "act", "time", "plugin_state")
+# The physics state an episode's start is put back with: the state, then (after a forward,
+# whose sensors draw from the noise stream) the sensor readings and the stream's position.
+_PHYSICS_FIELDS = ("qpos", "qvel", "act", "time", "sensordata", "plugin_state")
+_PHYSICS_STATE = 4
 
 
 def _plain(value):
@@ -316,14 +318,15 @@ def _continue_episode_start(agent, episode):
     streams = json.loads(episode["streams"])
     suite = _suite_env(agent)
     physics = suite._env.physics
-    for name in _PHYSICS_FIELDS[:-1]:
+    for i, name in enumerate(_PHYSICS_FIELDS):
         value = episode["physics"][name].numpy()
         if name == "time":
             physics.data.time = float(value)
         else:
             getattr(physics.data, name)[:] = value
-    physics.forward()  # the derived quantities of that state; its sensors draw from the noise
-    physics.data.plugin_state[:] = episode["physics"]["plugin_state"].numpy()  # so: after it
+        if i == _PHYSICS_STATE - 1:
+            with physics.model.disable("actuation"):  # as dm_control's after_reset
+                physics.forward()  # the derived quantities of that state
     version, internal, gauss = streams["python"]
     random.setstate((version, tuple(internal), gauss))
     name, *rest = streams["numpy"]
@@ -534,6 +537,10 @@ def train(folder, settings, on_evaluation=None):
         # whose final checkpoint is such a point too. PPO drops a partial rollout anyway: its
         # checkpoint is taken at once.
         off_policy = settings.agent == "sac"
+        # every setting's SAC: one gradient step per env step, no state-dependent exploration
+        # (whose noise is drawn before on_rollout_start, and not checkpointed)
+        twin = (off_policy and agent.train_freq.frequency == 1 and not agent.use_sde
+                and agent.train_freq.unit.value == "step")
 
         class Evaluations(BaseCallback):
             episodes, pending, at_episode_start = done, False, False
@@ -555,14 +562,15 @@ def train(folder, settings, on_evaluation=None):
                 return off_policy or not final
 
             def _on_rollout_start(self):
-                if self.pending and self.at_episode_start:
-                    checkpoint(at_episode_start=True)
+                if self.pending and (self.at_episode_start or not twin):
+                    checkpoint(at_episode_start=twin)
                     self.pending = False
 
         remaining = (settings.episodes - done) * horizon
-        agent.learn(total_timesteps=remaining, callback=Evaluations(),
-                    reset_num_timesteps=False)
-        checkpoint(at_episode_start=off_policy)  # learn's end: after the last gradient step
+        callback = Evaluations()
+        agent.learn(total_timesteps=remaining, callback=callback, reset_num_timesteps=False)
+        # learn's end: after the last gradient step (SAC), the last step an episode's end
+        checkpoint(at_episode_start=twin and callback.at_episode_start)
         if rows[-1]["episodes"] < settings.episodes:
             raise BaselineError(f"{folder}: training stopped at {rows[-1]['episodes']} "
                                 f"episodes of {settings.episodes}")

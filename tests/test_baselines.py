@@ -206,6 +206,31 @@ def test_a_sac_run_stopped_or_continued_is_the_uninterrupted_runs_twin(
     assert strip(baselines.train(tmp_path / "killed", settings)) == whole
     baselines.train(tmp_path / "continued", dataclasses.replace(settings, episodes=10))
     assert strip(baselines.train(tmp_path / "continued", settings)) == whole
+    # and what the last step did, which no evaluation sees: the final checkpoints are equal
+    # (networks, optimisers, buffer, entropy coefficient, statistics, streams; not the rows)
+    final = [torch.load(tmp_path / name / baselines.CHECKPOINT, weights_only=True)
+             for name in ("whole", "killed", "continued")]
+    for state in final:
+        del state["meta"]
+    assert "episode" in final[0]
+    _assert_same(final[0], final[1])
+    _assert_same(final[0], final[2])
+
+
+def _assert_same(a, b, path="state"):
+    """Nested dicts, lists and tensors equal to the bit."""
+    if isinstance(a, torch.Tensor):
+        assert isinstance(b, torch.Tensor) and a.dtype == b.dtype and torch.equal(a, b), path
+    elif isinstance(a, dict):
+        assert isinstance(b, dict) and a.keys() == b.keys(), path
+        for key in a:
+            _assert_same(a[key], b[key], f"{path}[{key!r}]")
+    elif isinstance(a, (list, tuple)):
+        assert type(a) is type(b) and len(a) == len(b), path
+        for i, (x, y) in enumerate(zip(a, b)):
+            _assert_same(x, y, f"{path}[{i}]")
+    else:
+        assert a == b, path
 
 
 def test_another_runs_directory_and_a_foreign_checkpoint_are_refused(tmp_path):
