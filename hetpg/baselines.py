@@ -319,6 +319,8 @@ def _continue_episode_start(agent, episode):
     suite = _suite_env(agent)
     physics = suite._env.physics
     for i, name in enumerate(_PHYSICS_FIELDS):
+        if name not in episode["physics"]:  # sensordata: not in the first such checkpoints
+            continue
         value = episode["physics"][name].numpy()
         if name == "time":
             physics.data.time = float(value)
