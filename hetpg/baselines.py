@@ -275,10 +275,10 @@ def _episode_start(agent):
 
     import torch
 
-    physics = _suite_env(agent)._env.physics
+    suite, vec = _suite_env(agent), agent.get_env()
+    physics = suite._env.physics
     numpy_state = np.random.get_state()
-    task_state = _suite_env(agent).np_random.get_state()
-    vec = agent.get_env()
+    task_state = suite.np_random.get_state()
     episode = dict(
         streams=json.dumps(dict(
             python=random.getstate(),
@@ -290,7 +290,7 @@ def _episode_start(agent):
         numpy_keys=torch.from_numpy(numpy_state[1].astype(np.int64)),
         task_keys=torch.from_numpy(task_state[1].astype(np.int64)),
         physics={name: torch.from_numpy(np.array(getattr(physics.data, name), np.float64))
-                 for name in _PHYSICS_FIELDS},
+                 for name in _PHYSICS_STATE + _PHYSICS_READINGS},
         last_obs=torch.from_numpy(np.array(agent._last_obs)))
     if hasattr(vec, "obs_rms"):
         episode["original_obs"] = torch.from_numpy(np.array(agent._last_original_obs))
@@ -298,10 +298,10 @@ def _episode_start(agent):
     return episode
 
 
-# The physics state an episode's start is put back with: the state, then (after a forward,
-# whose sensors draw from the noise stream) the sensor readings and the stream's position.
-_PHYSICS_FIELDS = ("qpos", "qvel", "act", "time", "sensordata", "plugin_state")
-_PHYSICS_STATE = 4
+# The physics an episode's start is put back with: its state, then (after a forward, whose
+# sensors draw from the noise stream) the sensor readings and the stream's position.
+_PHYSICS_STATE = ("qpos", "qvel", "act", "time")
+_PHYSICS_READINGS = ("sensordata", "plugin_state")
 
 
 def _plain(value):
@@ -318,17 +318,15 @@ def _continue_episode_start(agent, episode):
     streams = json.loads(episode["streams"])
     suite = _suite_env(agent)
     physics = suite._env.physics
-    for i, name in enumerate(_PHYSICS_FIELDS):
-        if name not in episode["physics"]:  # sensordata: not in the first such checkpoints
-            continue
-        value = episode["physics"][name].numpy()
-        if name == "time":
-            physics.data.time = float(value)
-        else:
-            getattr(physics.data, name)[:] = value
-        if i == _PHYSICS_STATE - 1:
-            with physics.model.disable("actuation"):  # as dm_control's after_reset
-                physics.forward()  # the derived quantities of that state
+    saved = episode["physics"]
+    for name in _PHYSICS_STATE[:-1]:
+        getattr(physics.data, name)[:] = saved[name].numpy()
+    physics.data.time = float(saved["time"])
+    with physics.model.disable("actuation"):  # as dm_control's after_reset
+        physics.forward()  # the derived quantities of that state
+    for name in _PHYSICS_READINGS:
+        if name in saved:  # sensordata: not in the first such checkpoints
+            getattr(physics.data, name)[:] = saved[name].numpy()
     version, internal, gauss = streams["python"]
     random.setstate((version, tuple(internal), gauss))
     name, *rest = streams["numpy"]
@@ -343,7 +341,6 @@ def _continue_episode_start(agent, episode):
     vec = agent.get_env()
     if "original_obs" in episode:
         agent._last_original_obs = episode["original_obs"].numpy().copy()
-        vec.old_obs = agent._last_original_obs.copy()
         vec.returns = episode["returns"].numpy().copy()
 
 
