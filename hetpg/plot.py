@@ -494,8 +494,11 @@ def baselines_figure(curves, radius=10.0, window=20, reference=None, title=None)
     training episodes.
 
     curves: {method: [(episodes, true_return, goal_distance, seconds) per trial, arrays over
-    its evaluations]}; the methods "het" and "gp" are the learner's. Trials of a method are
-    cut to its shortest. reference: the hand-made controller's return (dashed).
+    its evaluations]}; the methods "het" and "gp" are the learner's. A method's line is the
+    mean over all its trials up to its shortest (solid); where some trials run longer (a 10x
+    budget run on fewer seeds), the mean over those goes on, dashed and labelled with their
+    count, from the evaluation where the shorter ones end. reference: the hand-made
+    controller's return (dashed, grey).
     """
     if not curves:
         raise ValueError("curves: expected at least one method")
@@ -503,24 +506,37 @@ def baselines_figure(curves, radius=10.0, window=20, reference=None, title=None)
     shown = []
     for method in sorted(curves, key=lambda m: (_model_order(m), m)):
         trials = curves[method]
-        k = min(len(t[0]) for t in trials)
-        episodes = np.asarray(trials[0][0][:k], dtype=np.float64)
-        returns = np.stack([np.asarray(t[1][:k], dtype=np.float64) for t in trials])
-        success = np.stack([rolling_success(t[2][:k], radius, window) for t in trials])
-        seconds = np.nanmean(np.stack([np.asarray(t[3][:k], dtype=np.float64)
-                                       for t in trials]), axis=0)
         colour = MODEL_COLOURS.get(method) or BASELINE_COLOURS.get(method)
-        label = f"{MODEL_LABELS.get(method, method)} ({len(trials)})"
-        x = episodes[1:]
-        share = success[:, 1:].mean(axis=0)
-        axes[0].plot(x, share, color=colour, label=label, linewidth=1.2)
-        cost, half = -np.nanmean(returns, axis=0), band_half_width(returns, "se")
-        axes[1].plot(x, cost[1:], color=colour, label=label, linewidth=1.2)
-        low = np.where(cost - half > 0, cost - half, np.nan)  # the band cut where it crosses 0
-        axes[1].fill_between(x, low[1:], (cost + half)[1:], color=colour, alpha=0.2,
-                             linewidth=0)
-        shown.append(cost[1:])
-        axes[2].plot(seconds[1:], share, color=colour, label=label, linewidth=1.2)
+        name = MODEL_LABELS.get(method, method)
+        start, first = 0, True
+        for k in sorted({len(t[0]) for t in trials}):
+            # rows start - 1 .. k - 1 of the trials that reach row k - 1 (the row at 0
+            # episodes is not drawn: the x axes are logarithmic)
+            longer = [t for t in trials if len(t[0]) >= k]
+            lo = max(start - 1, 1)
+            if k - lo < (1 if first else 2):
+                start = k
+                continue
+            episodes = np.asarray(longer[0][0][lo:k], dtype=np.float64)
+            returns = np.stack([np.asarray(t[1][:k], dtype=np.float64) for t in longer])
+            share = np.stack([rolling_success(t[2][:k], radius, window)
+                              for t in longer])[:, lo:].mean(axis=0)
+            seconds = np.nanmean(np.stack([np.asarray(t[3][lo:k], dtype=np.float64)
+                                           for t in longer]), axis=0)
+            style = dict(color=colour, linewidth=1.2, linestyle="-" if first else "--",
+                         label=(f"{name} ({len(trials)})" if first else
+                                f"{name}: {len(longer)} of {len(trials)} past "
+                                f"{episodes[0]:g} episodes"))
+            cost = -np.nanmean(returns, axis=0)[lo:]
+            half = band_half_width(returns, "se")[lo:]
+            axes[0].plot(episodes, share, **style)
+            axes[1].plot(episodes, cost, **style)
+            low = np.where(cost - half > 0, cost - half, np.nan)  # the band cut at 0
+            axes[1].fill_between(episodes, low, cost + half, color=colour, alpha=0.2,
+                                 linewidth=0)
+            shown.append(cost)
+            axes[2].plot(seconds, share, **style)
+            start, first = k, False
     if reference is not None:
         axes[1].axhline(-reference, color="0.3", linestyle="--", linewidth=1.0,
                         label="hand-made controller")

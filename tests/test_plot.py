@@ -244,3 +244,32 @@ def test_models_overlaid_one_panel_per_n_for_fig3b():
     np.testing.assert_allclose(ax.lines[1].get_ydata(), [6.0, 5.0, 3.0])  # the cost, -mean
     with pytest.raises(ValueError, match="overlay"):
         plot.learning_curves_from_arrays({("auv", 5): {"gp": returns}}, overlay="trials")
+
+
+def test_baseline_trials_run_longer_go_on_dashed_as_the_mean_of_those_only():
+    # two trials to 3 rows (0, 10, 20 episodes) and one to 6 (to 50): the solid line is the
+    # mean of all three over rows 1-2, the dashed one the long trial's rows 2-5 alone
+    episodes = 10.0 * np.arange(6)
+    long = (episodes, -np.array([100.0, 90, 80, 70, 60, 50]), np.array([50.0, 5, 5, 5, 50, 50]),
+            np.arange(6.0))
+    short = [(episodes[:3], -np.array([100.0, 60, 40]), np.array([50.0, 50, 50]),
+              np.arange(3.0) * s) for s in (2.0, 4.0)]
+    fig = plot.baselines_figure({"sac-normalized": [long, *short]}, window=2)
+    share_ax, cost_ax, seconds_ax = fig.axes
+    solid, dashed = cost_ax.lines
+    assert solid.get_label() == "sac-normalized (3)" and solid.get_linestyle() == "-"
+    assert dashed.get_label() == "sac-normalized: 1 of 3 past 20 episodes"
+    assert dashed.get_linestyle() == "--"
+    np.testing.assert_allclose(solid.get_xdata(), [10.0, 20.0])
+    np.testing.assert_allclose(solid.get_ydata(), [(90 + 60 + 60) / 3, (80 + 40 + 40) / 3])
+    np.testing.assert_allclose(dashed.get_xdata(), [20.0, 30.0, 40.0, 50.0])
+    np.testing.assert_allclose(dashed.get_ydata(), [80.0, 70.0, 60.0, 50.0])
+    # rule (a) over a window of 2: the long trial passes at rows 1-3 (medians 5, 5, 5; then
+    # 27.5 and 50)
+    np.testing.assert_allclose(share_ax.lines[0].get_ydata(), [1 / 3, 1 / 3])
+    np.testing.assert_allclose(share_ax.lines[1].get_ydata(), [1.0, 1.0, 0.0, 0.0])
+    np.testing.assert_allclose(seconds_ax.lines[0].get_xdata(), [(1 + 2 + 4) / 3, 14 / 3])
+    np.testing.assert_allclose(seconds_ax.lines[1].get_xdata(), [2.0, 3.0, 4.0, 5.0])
+    # trials of one length: one solid line each, nothing dashed
+    fig = plot.baselines_figure({"ppo-zoo": short, "het": short})
+    assert [l.get_linestyle() for l in fig.axes[1].lines] == ["-", "-"]
