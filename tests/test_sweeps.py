@@ -157,8 +157,23 @@ def _running(pids):
             not in ("Z", "X")}
 
 
-def test_a_killed_driver_resumes_without_redoing_finished_runs(tmp_path):
-    results, work = tmp_path / "results", tmp_path / "runs"
+def _checkpointed(run):
+    """The update the checkpoint of `run` (a run directory) has reached, 0 without a readable
+    one. A run writes update u's transition log before the checkpoint that covers it, and a
+    worker exits the moment its driver dies, so a log without its checkpoint is rewritten
+    (identically) by the resume: only a checkpointed update shows the resume did not redo it."""
+    try:
+        return runs.read_checkpoint(run)["update"]
+    except (runs.RunDirectoryError, OSError, ValueError):
+        return 0
+
+
+def _kill_the_driver_midway(folder):
+    """Runs a sweep in `folder` and SIGKILLs its driver (not its workers) once one run has
+    finished and another is checkpointed part-way; waits for the orphaned workers to stop.
+    Returns (args, points, finished, kept, started): the finished points, their result
+    files' mtimes and, for each run checkpointed past update 1, its first log's mtime."""
+    results, work = folder / "results", folder / "runs"
     args = [*QUICK, "--updates", "4", "--workers", "2", "--results", str(results),
             "--work", str(work)]
     driver = subprocess.Popen([sys.executable, "-c", DRIVER, *args], stdout=subprocess.PIPE,
@@ -170,7 +185,8 @@ def test_a_killed_driver_resumes_without_redoing_finished_runs(tmp_path):
             finished = [p for p in points if (sweeps.results_folder(results, p)
                                               / runs.METRICS).is_file()]
             partial = [p for p in points if p not in finished and
-                       (work / p.key / runs.TRANSITIONS / "update-0001.npz").is_file()]
+                       (work / p.key / runs.TRANSITIONS / "update-0001.npz").is_file()
+                       and _checkpointed(work / p.key) >= 1]
             if finished and partial:
                 workers = _descendants(driver.pid)  # the forkserver and the pool's workers
                 driver.send_signal(signal.SIGKILL)
@@ -190,9 +206,19 @@ def test_a_killed_driver_resumes_without_redoing_finished_runs(tmp_path):
     kept = {f: f.stat().st_mtime_ns for p in finished
             for f in sweeps.results_folder(results, p).iterdir()}
     started = {p.key: (work / p.key / runs.TRANSITIONS / "update-0001.npz").stat().st_mtime_ns
-               for p in points if p not in finished
-               and (work / p.key / runs.TRANSITIONS / "update-0001.npz").is_file()}
-    assert started
+               for p in points if p not in finished and _checkpointed(work / p.key) >= 1}
+    return args, points, finished, kept, started
+
+
+def test_a_killed_driver_resumes_without_redoing_finished_runs(tmp_path):
+    # the part-way run may finish in the moment before the kill lands (more often on a loaded
+    # machine): then nothing is part-way, and the sweep is run again from the start
+    for attempt in range(3):
+        args, points, finished, kept, started = _kill_the_driver_midway(tmp_path / str(attempt))
+        if started:
+            break
+    assert started, "in 3 attempts no run was part-way when the driver died"
+    results, work = tmp_path / str(attempt) / "results", tmp_path / str(attempt) / "runs"
     result = subprocess.run([sys.executable, "-c", DRIVER, *args], capture_output=True,
                             text=True, timeout=300, cwd=OUTSIDE)
     assert result.returncode == 0, result.stderr
