@@ -168,12 +168,11 @@ def _checkpointed(run):
         return 0
 
 
-def _kill_the_driver_midway(folder):
-    """Runs a sweep in `folder` and SIGKILLs its driver (not its workers) once one run has
-    finished and another is checkpointed part-way; waits for the orphaned workers to stop.
-    Returns (args, points, finished, kept, started): the finished points, their result
-    files' mtimes and, for each run checkpointed past update 1, its first log's mtime."""
-    results, work = folder / "results", folder / "runs"
+def _kill_the_driver_midway(results, work):
+    """Runs a sweep into `results` and `work` and SIGKILLs its driver (not its workers) once
+    one run has finished and another is checkpointed part-way; waits for the orphaned workers
+    to stop. Returns (args, points, finished, kept, started): the finished points, their
+    result files' mtimes and, for each run checkpointed past update 1, its first log's mtime."""
     args = [*QUICK, "--updates", "4", "--workers", "2", "--results", str(results),
             "--work", str(work)]
     driver = subprocess.Popen([sys.executable, "-c", DRIVER, *args], stdout=subprocess.PIPE,
@@ -184,7 +183,7 @@ def _kill_the_driver_midway(folder):
         while True:  # one run finished and another part-way: kill the driver (not its workers)
             finished = [p for p in points if (sweeps.results_folder(results, p)
                                               / runs.METRICS).is_file()]
-            partial = [p for p in points if p not in finished and
+            partial = [p for p in points if p not in finished and  # the log: a cheap first test
                        (work / p.key / runs.TRANSITIONS / "update-0001.npz").is_file()
                        and _checkpointed(work / p.key) >= 1]
             if finished and partial:
@@ -214,11 +213,11 @@ def test_a_killed_driver_resumes_without_redoing_finished_runs(tmp_path):
     # the part-way run may finish in the moment before the kill lands (more often on a loaded
     # machine): then nothing is part-way, and the sweep is run again from the start
     for attempt in range(3):
-        args, points, finished, kept, started = _kill_the_driver_midway(tmp_path / str(attempt))
+        results, work = tmp_path / str(attempt) / "results", tmp_path / str(attempt) / "runs"
+        args, points, finished, kept, started = _kill_the_driver_midway(results, work)
         if started:
             break
     assert started, "in 3 attempts no run was part-way when the driver died"
-    results, work = tmp_path / str(attempt) / "results", tmp_path / str(attempt) / "runs"
     result = subprocess.run([sys.executable, "-c", DRIVER, *args], capture_output=True,
                             text=True, timeout=300, cwd=OUTSIDE)
     assert result.returncode == 0, result.stderr
