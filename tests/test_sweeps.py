@@ -172,7 +172,8 @@ def _kill_the_driver_midway(results, work):
     """Runs a sweep into `results` and `work` and SIGKILLs its driver (not its workers) once
     one run has finished and another is checkpointed part-way; waits for the orphaned workers
     to stop. Returns (args, points, finished, kept, started): the finished points, their
-    result files' mtimes and, for each run checkpointed past update 1, its first log's mtime."""
+    result files' mtimes and, for each run whose checkpoint covers update 1 or later, its first
+    log's mtime."""
     args = [*QUICK, "--updates", "4", "--workers", "2", "--results", str(results),
             "--work", str(work)]
     driver = subprocess.Popen([sys.executable, "-c", DRIVER, *args], stdout=subprocess.PIPE,
