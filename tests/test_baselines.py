@@ -305,6 +305,28 @@ def test_the_tables_success_rules_and_episodes_to_most_seeds():
     assert math.isnan(_episodes_to_majority(trials, 300))
 
 
+def test_the_ratio_column_is_the_episodes_to_most_seeds_over_the_learners(monkeypatch):
+    """"How much the model saves": a method's episodes until rule (a) holds in most trials over
+    the heteroscedastic learner's at 2000 episodes. With trial i within 10 m from evaluation
+    w_i + 1 on, rule (a) first holds at evaluation w_i + 11 (11 of the last 20 within), and 3 of
+    5 trials need the third: het w = 20 -> 310 episodes, sac w = 60 -> 710."""
+    het = [_trial([50.0] * (10 * i + 1) + [1.0] * (200 - 10 * i)) for i in range(5)]
+    sac = [_trial([50.0] * (30 * i + 1) + [1.0] * (200 - 30 * i)) for i in range(5)]
+    (experiment,) = registry.BASELINES.build("point")
+    kind = type(registry.BASELINES)
+    monkeypatch.setattr(kind, "curves", lambda self, e, r: {"het": het, "sac-normalized": sac})
+    rows = {r["method"]: r for r in registry.BASELINES.tables(experiment, "unused")[""]}
+    assert set(rows) == {"het", "sac-normalized"}  # neither reaches 20000: one row each
+    assert rows["het"]["episodes_to_majority"] == 310.0
+    assert rows["het"]["episodes_to_majority_ratio"] == 1.0
+    assert rows["sac-normalized"]["episodes_to_majority"] == 710.0
+    assert rows["sac-normalized"]["episodes_to_majority_ratio"] == pytest.approx(710 / 310)
+    # no learner runs (a quick sweep's folders): no ratio
+    monkeypatch.setattr(kind, "curves", lambda self, e, r: {"sac-normalized": sac})
+    (row,) = registry.BASELINES.tables(experiment, "unused")[""]
+    assert row["episodes_to_majority"] == 710.0 and math.isnan(row["episodes_to_majority_ratio"])
+
+
 def test_budgets_and_the_reproduce_options(capsys):
     (experiment,) = registry.BASELINES.build("point")
     assert budgets(experiment) == (2000, 20000)

@@ -13,7 +13,9 @@ training episodes, where reached): the trials, the success rules of Fig. 2 over 
 evaluations before the budget (``hetpg.experiments.training``: (a) the median goal distance
 within 10 m, (b) 18 of 20 within, (c) the return within 5 % of the hand-made controller's),
 the mean true return there, ``episodes_to_majority`` (the first budget at which rule (a)
-holds in more than half of the method's trials: "the episodes it needs in most seeds") and
+holds in more than half of the method's trials: "the episodes it needs in most seeds"),
+``episodes_to_majority_ratio`` (that, as a multiple of the heteroscedastic learner's at its
+own budget, 2000: "how much the model saves"; NaN where either never holds) and
 ``wall_seconds_mean`` (the training seconds to that budget, on the runs' machine). The
 per-run table: ``-trials.csv``.
 """
@@ -235,6 +237,7 @@ class BaselineFigure(Kind):
         if not any(m in curves for m in METHODS):
             return {}
         reference = reference_return(experiment.domain)
+        learner = learner_episodes(curves)
         rows, trials = [], []
         for method in ("het", "gp", *METHODS):
             for budget in budgets(experiment):
@@ -242,6 +245,7 @@ class BaselineFigure(Kind):
                 if not per_trial:
                     continue
                 judged = [_judge(t, budget, reference) for t in per_trial]
+                episodes = _episodes_to_majority(per_trial, budget)
                 final_mean, final_se = mean_and_se([j["return"] for j in judged])
                 rows.append(dict(
                     domain=experiment.domain, method=method, budget_episodes=budget,
@@ -251,7 +255,7 @@ class BaselineFigure(Kind):
                     success_return_share=(math.nan if reference is None else
                                           np.mean([j["c"] for j in judged])),
                     last_median_distance_median=float(np.median([j["median"] for j in judged])),
-                    episodes_to_majority=_episodes_to_majority(per_trial, budget),
+                    episodes_to_majority=episodes, episodes_to_majority_ratio=episodes / learner,
                     wall_seconds_mean=mean_and_se([j["seconds"] for j in judged])[0],
                     reference_return=math.nan if reference is None else reference))
                 trials += [dict(run=t["run"], method=method, budget_episodes=budget,
@@ -277,7 +281,7 @@ class BaselineFigure(Kind):
             ["method", "training episodes", "trials", "true return, mean ± se",
              "(a) median of the last 20 within 10 m", "(b) 18 of the last 20",
              "(c) return within 5 %", "median of the last 20 [m], median",
-             "episodes until (a) holds in most trials", "training s, mean"],
+             "episodes until (a) holds in most trials", "x het's", "training s, mean"],
             [[r["method"], r["budget_episodes"], r["trials"],
               mean_se(r["final_return_mean"], r["final_return_se"], "{:.0f}"),
               count_of(r["success_median_share"], r["trials"]),
@@ -285,7 +289,16 @@ class BaselineFigure(Kind):
               count_of(r["success_return_share"], r["trials"]),
               number(r["last_median_distance_median"], "{:.1f}"),
               number(r["episodes_to_majority"], "{:.0f}"),
+              number(r["episodes_to_majority_ratio"], "{:.1f}"),
               number(r["wall_seconds_mean"], "{:.0f}")] for r in rows])
+
+
+def learner_episodes(curves):
+    """The heteroscedastic learner's episodes until rule (a) holds in most of its trials, at
+    its own budget (``BUDGETS[0]``): what the ratio column divides by. NaN if it never holds,
+    or without learner runs that reach that budget (a quick sweep's)."""
+    het = [t for t in curves.get("het", []) if t["episodes"][-1] >= BUDGETS[0]]
+    return _episodes_to_majority(het, BUDGETS[0]) if het else math.nan
 
 
 def budgets(experiment):
